@@ -1,0 +1,40 @@
+# CoPAD for ROS 2 - the two commands: `make demo` and `make test` (both set the environment up first).
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+VENV := .venv
+PY := $(VENV)/bin/python
+# Logs and build products of runs stay inside the tree.
+export ROS_LOG_DIR := $(CURDIR)/build/ros_log
+export PYTHONDONTWRITEBYTECODE := 1
+export MPLBACKEND := Agg
+
+.PHONY: setup test demo bench sample-bag checkpoint clean help
+
+help:
+	@echo "make demo   - set up (if needed), then run the end-to-end demo"
+	@echo "make test   - set up (if needed), then run the whole test suite"
+	@echo "make bench  - benchmarks: writes build/bench/bench.json and build/bench/bench.md"
+	@echo "make sample-bag - regenerate bags/sample (synthesized scenes -> mcap)"
+	@echo "make checkpoint - retrain the shipped checkpoint (CPU, see MODEL_CARD.md)"
+	@echo "make clean  - remove build/ (keeps .venv)"
+
+setup:
+	@bash tools/setup_env.sh
+
+test: setup
+	$(PY) -m pytest
+
+demo: setup
+	$(PY) tools/demo.py
+
+bench: setup
+	$(PY) tools/bench.py --out build/bench
+
+sample-bag: setup
+	bash tools/make_sample_bag.sh
+
+checkpoint: setup
+	bash tools/train_checkpoint.sh
+
+clean:
+	rm -rf build

@@ -1,0 +1,17 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>copad_bag</name>
+  <version>0.1.0</version>
+  <description>copad-bag: DAIR-V2X-Seq scenes to rosbag2 (mcap/sqlite3), replay onto topics with /clock, record.</description>
+  <maintainer email="copad-dev@example.org">CoPAD developers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>copad_msgs</exec_depend>
+  <exec_depend>copad_dataset</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,89 @@
+"""Paths of the real V2X-Seq-TFD layout (``root`` is the ``V2X-Seq-TFD`` folder).
+
+    root/
+      single-infrastructure/trajectories/<split>/data/<scene>.csv
+      single-vehicle/trajectories/<split>/data/<scene>.csv
+      cooperative-vehicle-infrastructure/
+        vehicle-trajectories/<split>/data/<scene>.csv
+        infrastructure-trajectories/<split>/data/<scene>.csv
+        cooperative-trajectories/<split>/data/<scene>.csv
+        traffic-light/<split>/<scene>.csv
+      maps/hdmap<N>.json
+      copad-ground-truth/<split>/data/<scene>.csv     (this project's extension, see below)
+
+The ground-truth folder is not part of the dataset: scenes synthesized by this project carry their
+noise-free truth there, with the cooperative view's columns; ``id`` is the true agent id and
+``car_side_id`` / ``road_side_id`` the id the agent had in each view at that row ('' when unseen).
+"""
+from __future__ import annotations
+
+import re
+from os import PathLike
+from pathlib import Path
+
+from .errors import DatasetError
+
+COOP_DIR = 'cooperative-vehicle-infrastructure'
+GROUND_TRUTH_DIR = 'copad-ground-truth'
+
+#: view name -> folder (relative to root) that holds ``<split>/data/<scene>.csv``.
+VIEW_DIRS = {
+    'vehicle': f'{COOP_DIR}/vehicle-trajectories',
+    'infrastructure': f'{COOP_DIR}/infrastructure-trajectories',
+    'cooperative': f'{COOP_DIR}/cooperative-trajectories',
+    'single-vehicle': 'single-vehicle/trajectories',
+    'single-infrastructure': 'single-infrastructure/trajectories',
+}
+
+# 'yizhuang#4-1_po' -> 4: the number right after '#' names the map file.
+_INTERSECT_RE = re.compile(r'#(\d+)')
+
+
+def view_dir(root: str | PathLike, view: str, split: str) -> Path:
+    """Folder holding the scene CSVs of one view and split."""
+    try:
+        sub = VIEW_DIRS[view]
+    except KeyError:
+        raise ValueError(f'unknown view {view!r}; known views: {", ".join(VIEW_DIRS)}') from None
+    return Path(root) / sub / split / 'data'
+
+
+def view_csv(root: str | PathLike, view: str, split: str, scene_id: str) -> Path:
+    """Trajectory CSV of one view of one scene."""
+    return view_dir(root, view, split) / f'{scene_id}.csv'
+
+
+def traffic_light_csv(root: str | PathLike, split: str, scene_id: str) -> Path:
+    """Traffic-light CSV of one scene (note: no ``data`` folder in the real layout)."""
+    return Path(root) / COOP_DIR / 'traffic-light' / split / f'{scene_id}.csv'
+
+
+def ground_truth_csv(root: str | PathLike, split: str, scene_id: str) -> Path:
+    """This project's ground-truth CSV of one (synthesized) scene."""
+    return Path(root) / GROUND_TRUTH_DIR / split / 'data' / f'{scene_id}.csv'
+
+
+def map_number(intersect_id: str) -> int:
+    """Map number of an ``intersect_id``: 'yizhuang#4-1_po' -> 4 (ValueError if absent)."""
+    m = _INTERSECT_RE.search(intersect_id or '')
+    if m is None:
+        raise ValueError(f"cannot find the map number in intersect_id {intersect_id!r} "
+                         "(expected e.g. 'yizhuang#4-1_po')")
+    return int(m.group(1))
+
+
+def map_json(root: str | PathLike, intersect_id: str) -> Path:
+    """Map file ``maps/hdmap<N>.json`` of an intersection."""
+    return Path(root) / 'maps' / f'hdmap{map_number(intersect_id)}.json'
+
+
+def list_scenes(root: str | PathLike, split: str) -> list[str]:
+    """Sorted scene ids with a vehicle-trajectories CSV in ``split``.
+
+    Raises DatasetError naming the folder when it does not exist (wrong root or split).
+    """
+    folder = view_dir(root, 'vehicle', split)
+    if not folder.is_dir():
+        raise DatasetError(folder, reason=f'no vehicle-trajectories folder for split {split!r} '
+                                          '(is ROOT the V2X-Seq-TFD folder?)')
+    return sorted(p.stem for p in folder.glob('*.csv') if p.is_file())

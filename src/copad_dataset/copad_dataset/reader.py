@@ -1,0 +1,602 @@
+"""Read V2X-Seq-TFD files (trajectory CSVs, traffic-light CSVs, ``hdmap<N>.json``) into numpy.
+
+Files are read with the ``csv`` module as strings, then converted column-wise with numpy. Columns
+are matched by header name, so a file with reordered columns reads the same; a missing or an extra
+column is an error naming it. Every problem found is either a :class:`DatasetError` (file, line,
+column, reason) or a counted repair (see :class:`RepairReport` and the table in README.md).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import re
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+
+import numpy as np
+
+from .columns import COOP_COLUMNS, COOP_EXTRA_COLUMNS, LIGHT_COLUMNS, VIEW_COLUMNS
+from .errors import DatasetError, RepairReport
+from .layout import ground_truth_csv, map_json, traffic_light_csv, view_csv
+from .scene import (HISTORY_STEPS, OBJECT_TYPES, STEP_S, SUB_TYPES, HDMap, LaneSegmentData, Scene,
+                    TrafficLights, ViewTracks)
+
+#: Timestamps within this distance of the 0.1 s grid [s] are snapped (counted); beyond: error.
+SNAP_TOLERANCE_S = 0.005
+#: Offsets below this [s] are float noise of the text form, left as they are (not a repair).
+_ON_GRID_S = 1e-6
+#: Views :func:`read_scene` can load (the fields of :class:`Scene`).
+SCENE_VIEWS = ('vehicle', 'infrastructure', 'cooperative')
+
+_FLOAT_VIEW_COLUMNS = ('timestamp', 'x', 'y', 'z', 'length', 'width', 'height', 'theta')
+
+
+# ----------------------------------------------------------------------------------- CSV basics
+
+@dataclass
+class _Table:
+    """A CSV file as string columns, with the 1-based line number of each data row."""
+
+    path: str
+    columns: dict[str, np.ndarray]   # name -> (R,) str, whitespace-stripped
+    lines: np.ndarray                # (R,) int64
+
+    def __len__(self) -> int:
+        return int(self.lines.shape[0])
+
+
+def _read_table(path: str | PathLike, expected: tuple[str, ...]) -> _Table:
+    """Read a CSV whose header must hold exactly the names in ``expected`` (any order)."""
+    path = str(path)
+    try:
+        f = open(path, encoding='utf-8-sig', newline='')
+    except FileNotFoundError:
+        raise DatasetError(path, reason='file not found') from None
+    except OSError as e:
+        raise DatasetError(path, reason=f'cannot open: {e.strerror}') from None
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    with f:
+        reader = csv.reader(f)
+        try:
+            header = next(reader, None)
+            if header is None or not any(h.strip() for h in header):
+                raise DatasetError(path, 1, reason='empty file: no header line')
+            header = [h.strip() for h in header]
+            _check_header(path, header, expected)
+            width = len(header)
+            for row in reader:
+                if not any(cell.strip() for cell in row):
+                    continue  # blank line (e.g. a trailing one)
+                if len(row) != width:
+                    raise DatasetError(path, reader.line_num,
+                                       reason=f'expected {width} fields, found {len(row)}')
+                rows.append(row)
+                lines.append(reader.line_num)
+        except csv.Error as e:
+            raise DatasetError(path, reader.line_num, reason=f'malformed CSV: {e}') from None
+        except UnicodeDecodeError as e:
+            raise DatasetError(path, reason=f'not UTF-8 text: {e.reason}') from None
+    if rows:
+        # One array per column; strip() because hand-edited files often have spaces after commas.
+        cells = np.char.strip(np.array(rows, dtype=str))
+        columns = {name: cells[:, i] for i, name in enumerate(header)}
+    else:
+        columns = {name: np.zeros(0, dtype='<U1') for name in header}
+    return _Table(path, columns, np.asarray(lines, dtype=np.int64))
+
+
+def _check_header(path: str, header: list[str], expected: tuple[str, ...]) -> None:
+    seen = set()
+    for name in header:
+        if name in seen:
+            raise DatasetError(path, 1, name, 'column appears twice in the header')
+        seen.add(name)
+    for name in expected:
+        if name not in seen:
+            raise DatasetError(path, 1, name, 'missing column (expected columns: '
+                                              f'{",".join(expected)})')
+    for name in header:
+        if name not in expected:
+            raise DatasetError(path, 1, name or '<empty>', 'unexpected column (expected '
+                                                           f'columns: {",".join(expected)})')
+
+
+def _floats(table: _Table, name: str, *, allow_missing: bool = False) -> np.ndarray:
+    """Column ``name`` as float64; non-numeric or non-finite cells are a DatasetError.
+
+    With ``allow_missing``, empty or 'nan' cells become NaN (the caller repairs them).
+    """
+    cells = table.columns[name]
+    if allow_missing:
+        cells = np.where(cells == '', 'nan', cells)
+    try:
+        values = cells.astype(np.float64)  # numpy's parser is correctly rounded, like float()
+    except ValueError:
+        for i, s in enumerate(cells.tolist()):
+            try:
+                float(s)
+            except ValueError:
+                what = 'empty field' if s == '' else f'not a number: {s!r}'
+                raise DatasetError(table.path, int(table.lines[i]), name, what) from None
+        values = np.array([float(s) for s in cells.tolist()], dtype=np.float64)
+    bad = ~np.isfinite(values)
+    if allow_missing:
+        bad &= ~np.isnan(values)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise DatasetError(table.path, int(table.lines[i]), name,
+                           f'not a finite number: {table.columns[name][i]!r}')
+    return values
+
+
+def _constant(table: _Table, name: str) -> str:
+    """The single value of a column that must not vary within a file ('' when no rows)."""
+    col = table.columns[name]
+    if not len(col):
+        return ''
+    differs = col != col[0]
+    if differs.any():
+        i = int(np.argmax(differs))
+        raise DatasetError(table.path, int(table.lines[i]), name,
+                           f'{col[i]!r} differs from {col[0]!r} on line {int(table.lines[0])}; '
+                           'one file holds one scene at one intersection')
+    return str(col[0])
+
+
+def _labels(table: _Table, name: str, known: tuple[str, ...]) -> np.ndarray:
+    """Upper-cased label column, checked against ``known``."""
+    col = np.char.upper(table.columns[name])
+    unknown = ~np.isin(col, known)
+    if unknown.any():
+        i = int(np.argmax(unknown))
+        raise DatasetError(table.path, int(table.lines[i]), name,
+                           f'unknown {name} {table.columns[name][i]!r}; known: {", ".join(known)}')
+    return col
+
+
+# ----------------------------------------------------------------------------------- views
+
+@dataclass
+class ViewFile:
+    """One trajectory CSV as read: the tracks plus the file-level columns."""
+
+    tracks: ViewTracks
+    report: RepairReport
+    city: str = ''
+    intersect_id: str = ''
+    cooperative: bool = False
+    path: str = ''
+
+
+def load_view(path: str | PathLike, *, cooperative: bool | None = None, strict: bool = False,
+              fix_headings: bool = True) -> ViewFile:
+    """Read one trajectory CSV with its ``city`` and ``intersect_id``.
+
+    Args:
+        path: the CSV file.
+        cooperative: True: cooperative columns required; False: single-view columns required;
+            None: decided by the header (cooperative when any cooperative column is present).
+        strict: conflicting duplicate (id, timestamp) rows are an error instead of a repair.
+        fix_headings: run :func:`unflip_headings` (roadside headings flipped by pi).
+
+    Returns a :class:`ViewFile` whose tracks are sorted by (timestamp, id), one row per
+    (id, timestamp), on the 0.1 s grid, with finite velocities.
+    """
+    path = str(path)
+    if cooperative is None:
+        cooperative = _header_is_cooperative(path)
+    expected = COOP_COLUMNS if cooperative else VIEW_COLUMNS
+    table = _read_table(path, expected)
+    if not len(table):
+        raise DatasetError(path, 1, reason='no data rows (header only): empty scene')
+    report = RepairReport()
+
+    f = {name: _floats(table, name) for name in _FLOAT_VIEW_COLUMNS}
+    v_x = _floats(table, 'v_x', allow_missing=True)
+    v_y = _floats(table, 'v_y', allow_missing=True)
+    stamp, step = _snap_to_grid(table, f['timestamp'], report)
+    r = len(table)
+    empty = np.full(r, '', dtype='<U1')
+    col = table.columns
+    view = ViewTracks(
+        timestamp=stamp,
+        track_id=col['id'],
+        obj_type=_labels(table, 'type', OBJECT_TYPES),
+        sub_type=_labels(table, 'sub_type', SUB_TYPES),
+        tag=col['tag'],
+        position=np.stack([f['x'], f['y'], f['z']], axis=1),
+        size=np.stack([f['length'], f['width'], f['height']], axis=1),
+        heading=f['theta'],
+        velocity=np.stack([v_x, v_y], axis=1),
+        vic_tag=col['vic_tag'] if cooperative else empty,
+        from_side=col['from_side'] if cooperative else empty,
+        car_side_id=col['car_side_id'] if cooperative else empty,
+        road_side_id=col['road_side_id'] if cooperative else empty,
+    )
+    missing_id = view.track_id == ''
+    if missing_id.any():
+        raise DatasetError(path, int(table.lines[int(np.argmax(missing_id))]), 'id', 'empty field')
+    city = _constant(table, 'city')
+    intersect_id = _constant(table, 'intersect_id')
+
+    # Sort by (grid step, id, file order): stable, and duplicates end up adjacent even when
+    # their float timestamps differ by sub-microsecond text noise.
+    order = np.lexsort((np.arange(r), view.track_id, step))
+    if (order != np.arange(r)).any():
+        report.add('unsorted', 1, path=path, detail='rows re-sorted by (timestamp, id)')
+    view, step, lines = view.take(order), step[order], table.lines[order]
+    view, step = _drop_duplicates(path, view, step, lines, strict, report)
+
+    missing_v = np.isnan(view.velocity).any(axis=1)
+    if missing_v.any():
+        view.velocity = velocity_from_positions(view, only=missing_v)
+        report.add('velocity_from_positions', int(missing_v.sum()), path=path,
+                   detail='empty v_x/v_y filled from position differences')
+    if fix_headings:
+        view, flipped = unflip_headings(view)
+        report.add('heading_flip', flipped, path=path, detail='heading turned by pi')
+    return ViewFile(view, report, city, intersect_id, cooperative, path)
+
+
+def read_view(path: str | PathLike, *, cooperative: bool | None = None,
+              strict: bool = False, fix_headings: bool = True) -> tuple[ViewTracks, RepairReport]:
+    """Read one trajectory CSV: (tracks sorted by (timestamp, id), repairs made). See load_view."""
+    vf = load_view(path, cooperative=cooperative, strict=strict, fix_headings=fix_headings)
+    return vf.tracks, vf.report
+
+
+def _header_is_cooperative(path: str) -> bool:
+    try:
+        with open(path, encoding='utf-8-sig', newline='') as f:
+            header = next(csv.reader(f), [])
+    except FileNotFoundError:
+        raise DatasetError(path, reason='file not found') from None
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return False  # _read_table reports the problem precisely
+    return any(h.strip() in COOP_EXTRA_COLUMNS for h in header)
+
+
+def _snap_to_grid(table: _Table, t: np.ndarray, report: RepairReport):
+    """Timestamps on the absolute 0.1 s grid: (timestamps, integer step k with t ~ k * 0.1)."""
+    step = np.rint(t / STEP_S).astype(np.int64)
+    on = step / 10.0  # k / 10 is the float closest to k * 0.1 s, as the text 'k/10' parses
+    off = np.abs(t - on)
+    far = off > SNAP_TOLERANCE_S
+    if far.any():
+        i = int(np.argmax(far))
+        raise DatasetError(table.path, int(table.lines[i]), 'timestamp',
+                           f'{table.columns["timestamp"][i]} is {off[i] * 1e3:.1f} ms off the '
+                           f'0.1 s grid (more than {SNAP_TOLERANCE_S * 1e3:g} ms)')
+    snap = off > _ON_GRID_S
+    if snap.any():
+        t = np.where(snap, on, t)
+        report.add('off_grid_snapped', int(snap.sum()), path=table.path,
+                   detail=f'timestamps within {SNAP_TOLERANCE_S * 1e3:g} ms of the 0.1 s grid')
+    return t, step
+
+
+def _drop_duplicates(path, view: ViewTracks, step, lines, strict: bool, report: RepairReport):
+    """Keep one row per (id, grid step); ``view`` is sorted by (step, id, file order)."""
+    r = len(view)
+    same = np.zeros(r, dtype=bool)
+    same[1:] = (step[1:] == step[:-1]) & (view.track_id[1:] == view.track_id[:-1])
+    if not same.any():
+        return view, step
+    # Index of the first row of each duplicate group: the row kept.
+    first = np.maximum.accumulate(np.where(same, 0, np.arange(r)))
+    dup = np.flatnonzero(same)
+    conflict_col = np.full(len(dup), '', dtype=object)
+    checks = [('timestamp', view.timestamp[:, None]), ('type', view.obj_type[:, None]),
+              ('sub_type', view.sub_type[:, None]), ('tag', view.tag[:, None]),
+              ('x', view.position[:, :1]), ('y', view.position[:, 1:2]),
+              ('z', view.position[:, 2:]), ('length', view.size[:, :1]),
+              ('width', view.size[:, 1:2]), ('height', view.size[:, 2:]),
+              ('theta', view.heading[:, None]), ('v_x', view.velocity[:, :1]),
+              ('v_y', view.velocity[:, 1:]), ('vic_tag', view.vic_tag[:, None]),
+              ('from_side', view.from_side[:, None]), ('car_side_id', view.car_side_id[:, None]),
+              ('road_side_id', view.road_side_id[:, None])]
+    for name, arr in reversed(checks):  # reversed: the first differing column wins
+        a, b = arr[dup, 0], arr[first[dup], 0]
+        differ = a != b
+        if arr.dtype.kind == 'f':
+            differ &= ~(np.isnan(a) & np.isnan(b))
+        conflict_col[differ] = name
+    conflicting = conflict_col != ''
+    if strict and conflicting.any():
+        j = int(np.argmax(conflicting))
+        i = dup[j]
+        raise DatasetError(path, int(lines[i]), conflict_col[j],
+                           f'conflicting duplicate of line {int(lines[first[i]])} '
+                           f'(id {view.track_id[i]!r}, timestamp {view.timestamp[i]!r})')
+    report.add('duplicate_row', int((~conflicting).sum()), path=path,
+               detail='identical (id, timestamp) rows dropped')
+    report.add('duplicate_conflict', int(conflicting.sum()), path=path,
+               detail='conflicting (id, timestamp) rows: first kept')
+    keep = ~same
+    return view.take(keep), step[keep]
+
+
+# ----------------------------------------------------------------------------------- repairs
+
+def _track_slices(view: ViewTracks):
+    """Yield each track's row indices in time order."""
+    order = np.lexsort((view.timestamp, view.track_id))
+    ids = view.track_id[order]
+    bounds = np.flatnonzero(ids[1:] != ids[:-1]) + 1
+    yield from np.split(order, bounds) if len(order) else ()
+
+
+def velocity_from_positions(view: ViewTracks, only: np.ndarray | None = None) -> np.ndarray:
+    """(R, 2) velocity [m/s] with the rows in ``only`` (bool mask; default all) replaced by
+    finite differences of each track's x, y over its own timestamps (central inside, one-sided
+    at the ends, so gaps from blinking use the real time between rows). Single-row tracks get 0.
+    """
+    vel = np.array(view.velocity, dtype=np.float64, copy=True)
+    if only is None:
+        only = np.ones(len(view), dtype=bool)
+    for idx in _track_slices(view):
+        need = only[idx]
+        if not need.any():
+            continue
+        if len(idx) < 2:
+            est = np.zeros((len(idx), 2))
+        else:
+            est = np.gradient(view.position[idx, :2], view.timestamp[idx], axis=0)
+        vel[idx[need]] = est[need]
+    return vel
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def unflip_headings(view: ViewTracks, *, min_speed: float = 1.0,
+                    tolerance: float = np.pi / 6) -> tuple[ViewTracks, int]:
+    """Undo headings flipped by pi (a roadside-perception quirk). Returns (new view, rows fixed).
+
+    A row is turned by pi when, within ``tolerance`` [rad], its heading is opposite both to the
+    neighbouring row's heading and to the track's direction of motion, and the object moves faster
+    than ``min_speed`` [m/s] (motion from position differences, since roadside velocities are not
+    reliable). Both conditions are needed: a reversing car is opposite to its motion but not to its
+    previous heading. A forward pass compares with the previous (already fixed) row; a backward
+    pass then catches a flipped run at the start of a track by comparing with the next row.
+    """
+    heading = np.array(view.heading, dtype=np.float64, copy=True)
+    fixed = 0
+    lim = np.pi - tolerance
+    for idx in _track_slices(view):
+        n = len(idx)
+        if n < 2:
+            continue
+        t = view.timestamp[idx]
+        vel = np.gradient(view.position[idx, :2], t, axis=0)
+        moving = np.hypot(vel[:, 0], vel[:, 1]) > min_speed
+        motion = np.arctan2(vel[:, 1], vel[:, 0])
+        h = heading[idx]
+        against = moving & (np.abs(_wrap(h - motion)) > lim)
+        if not against.any():
+            continue
+        for order in (range(1, n), range(n - 2, -1, -1)):
+            for i in order:
+                ref = h[i - 1] if order.step == 1 else h[i + 1]
+                if (moving[i] and abs(_wrap(h[i] - motion[i])) > lim
+                        and abs(_wrap(h[i] - ref)) > lim):
+                    h[i] = _wrap(h[i] + np.pi)
+                    fixed += 1
+        heading[idx] = h
+    out = view.take(np.arange(len(view)))
+    out.heading = heading
+    return out, fixed
+
+
+# ----------------------------------------------------------------------------------- lights
+
+def read_traffic_lights(path: str | PathLike, report: RepairReport | None = None) -> TrafficLights:
+    """Read one traffic-light CSV (rows sorted by timestamp; a header-only file gives no rows)."""
+    table = _read_table(path, LIGHT_COLUMNS)
+    t = _floats(table, 'timestamp')
+    order = np.argsort(t, kind='stable')
+    if report is not None and (order != np.arange(len(t))).any():
+        report.add('unsorted', 1, path=path, detail='traffic-light rows re-sorted by timestamp')
+    col = table.columns
+    lights = TrafficLights(
+        timestamp=t,
+        position=np.stack([_floats(table, 'x'), _floats(table, 'y')], axis=1),
+        direction=_floats(table, 'direction'),
+        lane_id=col['lane_id'],
+        color=np.stack([col[f'color_{k}'] for k in (1, 2, 3)], axis=1),
+        remain=np.stack([_floats(table, f'remain_{k}') for k in (1, 2, 3)], axis=1),
+    )
+    return TrafficLights(**{k: getattr(lights, k)[order] for k in lights.__dataclass_fields__})
+
+
+# ----------------------------------------------------------------------------------- map
+
+# "(x, y)" with optional parentheses and spaces.
+_POINT_RE = re.compile(r'^\s*\(?\s*([^,()\s]+)\s*,\s*([^,()\s]+)\s*\)?\s*$')
+_NONE_STRINGS = ('', 'none', 'null', 'nan')
+
+
+def _opt_id(value) -> str | None:
+    if value is None or (isinstance(value, str) and value.strip().lower() in _NONE_STRINGS):
+        return None
+    return str(value)
+
+
+def _id_list(path, key, value) -> list[str]:
+    if value is None or (isinstance(value, str) and value.strip().lower() in _NONE_STRINGS):
+        return []
+    if not isinstance(value, list):
+        raise DatasetError(path, column=key, reason=f'expected a list of lane ids, got {value!r}')
+    return [str(v) for v in value]
+
+
+def _flag(path, key, value, default: bool) -> bool:
+    if value is None:
+        return default
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)) and value in (0, 1):
+        return bool(value)
+    if isinstance(value, str) and value.strip().lower() in ('true', 'false', '1', '0'):
+        return value.strip().lower() in ('true', '1')
+    raise DatasetError(path, column=key, reason=f'expected true/false, got {value!r}')
+
+
+def _centerline(path, key, value) -> np.ndarray:
+    if not isinstance(value, list) or len(value) < 2:
+        raise DatasetError(path, column=key, reason='expected a list of at least 2 points')
+    pts = np.empty((len(value), 2))
+    for i, p in enumerate(value):
+        try:
+            if isinstance(p, str):
+                m = _POINT_RE.match(p)
+                if m is None:
+                    raise ValueError
+                pts[i] = float(m.group(1)), float(m.group(2))
+            else:  # tolerate [x, y] number pairs too
+                pts[i] = float(p[0]), float(p[1])
+        except (ValueError, TypeError, IndexError):
+            raise DatasetError(path, column=f'{key}[{i}]',
+                               reason=f'bad point {p!r} (expected "(x, y)")') from None
+    if not np.isfinite(pts).all():
+        raise DatasetError(path, column=key, reason='non-finite point')
+    return pts
+
+
+def read_hdmap(path: str | PathLike) -> HDMap:
+    """Read ``hdmap<N>.json``: lanes parsed (ids as str, centerline "(x, y)" strings -> (P, 2)
+    float64, null/"None" neighbours -> None); STOPLINE and CROSSWALK kept as raw JSON."""
+    path = str(path)
+    try:
+        with open(path, encoding='utf-8-sig') as f:
+            data = json.load(f)
+    except FileNotFoundError:
+        raise DatasetError(path, reason='map file not found') from None
+    except json.JSONDecodeError as e:
+        raise DatasetError(path, e.lineno, reason=f'invalid JSON: {e.msg} (character {e.colno})'
+                           ) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise DatasetError(path, reason=f'cannot read: {e}') from None
+    if not isinstance(data, dict) or not isinstance(data.get('LANE'), dict):
+        raise DatasetError(path, column='LANE', reason='missing top-level LANE object')
+    lanes = {}
+    for lane_id, lane in data['LANE'].items():
+        key = f'LANE/{lane_id}'
+        if not isinstance(lane, dict):
+            raise DatasetError(path, column=key, reason='expected an object')
+        if 'centerline' not in lane:
+            raise DatasetError(path, column=f'{key}/centerline', reason='missing')
+        lanes[str(lane_id)] = LaneSegmentData(
+            lane_id=str(lane_id),
+            centerline=_centerline(path, f'{key}/centerline', lane['centerline']),
+            is_intersection=_flag(path, f'{key}/is_intersection', lane.get('is_intersection'),
+                                  False),
+            turn_direction=str(lane.get('turn_direction') or 'NONE'),
+            has_traffic_control=_flag(path, f'{key}/has_traffic_control',
+                                      lane.get('has_traffic_control'), False),
+            lane_type=str(lane.get('lane_type') or 'CITY_DRIVING'),
+            l_neighbor_id=_opt_id(lane.get('l_neighbor_id')),
+            r_neighbor_id=_opt_id(lane.get('r_neighbor_id')),
+            predecessors=_id_list(path, f'{key}/predecessors', lane.get('predecessors')),
+            successors=_id_list(path, f'{key}/successors', lane.get('successors')),
+        )
+    return HDMap(map_id=Path(path).stem, lanes=lanes,
+                 stoplines=data.get('STOPLINE') or {}, crosswalks=data.get('CROSSWALK') or {})
+
+
+# Maps are large and shared by many scenes: keep the last few parsed ones.
+_MAP_CACHE: dict[tuple[str, int, int], HDMap] = {}
+_MAP_CACHE_SIZE = 8
+
+
+def read_hdmap_cached(path: str | PathLike) -> HDMap:
+    """:func:`read_hdmap` memoised on (path, mtime, size). The HDMap returned is SHARED between
+    callers: treat it as read-only (copy before changing it)."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise DatasetError(p, reason='map file not found') from None
+    key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _MAP_CACHE:
+        if len(_MAP_CACHE) >= _MAP_CACHE_SIZE:
+            _MAP_CACHE.pop(next(iter(_MAP_CACHE)))
+        _MAP_CACHE[key] = read_hdmap(p)
+    return _MAP_CACHE[key]
+
+
+# ----------------------------------------------------------------------------------- scene
+
+def read_scene(root: str | PathLike, split: str, scene_id: str, *,
+               views: tuple[str, ...] = SCENE_VIEWS, with_map: bool = True,
+               with_lights: bool = True, with_ground_truth: bool = True, strict: bool = False,
+               report: RepairReport | None = None) -> Scene:
+    """Read one scene from the real layout under ``root`` (the V2X-Seq-TFD folder).
+
+    The vehicle view must exist (DatasetError naming its path otherwise); the infrastructure and
+    cooperative views, traffic lights and ground truth are None when their file is absent. With
+    ``with_map`` the map of the scene's ``intersect_id`` must exist (DatasetError naming the
+    expected path); it comes from a small cache and is shared: treat ``hd_map`` as read-only.
+    Repairs of all files are added to ``report`` when given. ``origin`` is the AV's (x, y) at
+    history step 49 of the scene grid, else the mean vehicle-view (x, y).
+    """
+    for v in views:
+        if v not in SCENE_VIEWS:
+            raise ValueError(f'unknown view {v!r}; read_scene loads: {", ".join(SCENE_VIEWS)}')
+    report = RepairReport() if report is None else report
+
+    veh_path = view_csv(root, 'vehicle', split, scene_id)
+    if not veh_path.is_file():
+        raise DatasetError(veh_path, reason=f'vehicle view of scene {scene_id!r} not found')
+    veh = load_view(veh_path, cooperative=False, strict=strict)
+    report.merge(veh.report)
+    scene = Scene(scene_id=scene_id, split=split, city=veh.city, intersect_id=veh.intersect_id)
+    if 'vehicle' in views:
+        scene.vehicle = veh.tracks
+    for name, coop in (('infrastructure', False), ('cooperative', True)):
+        p = view_csv(root, name, split, scene_id)
+        if name in views and p.is_file():
+            vf = load_view(p, cooperative=coop, strict=strict)
+            report.merge(vf.report)
+            setattr(scene, name, vf.tracks)
+    if with_ground_truth:
+        p = ground_truth_csv(root, split, scene_id)
+        if p.is_file():
+            vf = load_view(p, cooperative=True, strict=strict)
+            report.merge(vf.report)
+            scene.ground_truth = vf.tracks
+    if with_lights:
+        p = traffic_light_csv(root, split, scene_id)
+        if p.is_file():
+            scene.traffic_lights = read_traffic_lights(p, report)
+    if with_map:
+        try:
+            mp = map_json(root, veh.intersect_id)
+        except ValueError as e:
+            raise DatasetError(veh_path, int(2), 'intersect_id', str(e)) from None
+        if not mp.is_file():
+            raise DatasetError(mp, reason=f'map file not found (needed by intersect_id '
+                                          f'{veh.intersect_id!r} of {veh_path})')
+        scene.hd_map = read_hdmap_cached(mp)
+    scene.origin = scene_origin(scene, veh.tracks)
+    return scene
+
+
+def scene_origin(scene: Scene, vehicle: ViewTracks | None = None) -> np.ndarray:
+    """(2,) float64 [m]: the AV's (x, y) at history step index 49 of ``scene.timestamps()``, or
+    the mean (x, y) of the vehicle view when the AV has no row there."""
+    vehicle = scene.vehicle if vehicle is None else vehicle
+    if vehicle is None or not len(vehicle):
+        return np.zeros(2)
+    grid = scene.timestamps()
+    if not len(grid):
+        grid = np.unique(vehicle.timestamp)
+    if len(grid) >= HISTORY_STEPS:
+        t = grid[HISTORY_STEPS - 1]
+        at = (vehicle.tag == 'AV') & (np.abs(vehicle.timestamp - t) < 1e-3)
+        if at.any():
+            return vehicle.position[int(np.argmax(at)), :2].copy()
+    return vehicle.position[:, :2].mean(axis=0)

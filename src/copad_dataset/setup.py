@@ -1,0 +1,30 @@
+"""DAIR-V2X-Seq (V2X-Seq-TFD) reader and writer, scene arrays, ROS-free."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'copad_dataset'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob(PACKAGE + '/config/*.yaml')),
+    ],
+    package_data={PACKAGE: ['config/*.yaml', 'data/*', 'py.typed']},
+    include_package_data=True,
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='CoPAD developers',
+    maintainer_email='copad-dev@example.org',
+    description='DAIR-V2X-Seq (V2X-Seq-TFD) reader and writer, scene arrays, ROS-free.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'copad-dataset=copad_dataset.cli:main',
+        ],
+    },
+)

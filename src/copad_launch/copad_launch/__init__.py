@@ -1,0 +1,1 @@
+"""copad-launch: starts the CoPAD nodes as supervised child processes (ROS launch file included)."""

@@ -1,0 +1,3 @@
+# All traffic-light states of the intersection at header.stamp.
+std_msgs/Header header
+TrafficLight[] lights

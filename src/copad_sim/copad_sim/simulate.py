@@ -1,0 +1,160 @@
+"""Run SUMO (libsumo, 0.1 s steps) and record every vehicle, person and traffic light.
+
+What is recorded is already in the dataset's conventions: box centre (not SUMO's front bumper) in
+the network's local frame [m], heading [rad, CCW from +x], speed [m/s]. Rows are kept sparse (one
+row per agent per step) because a run holds thousands of agents but only ~100 at a time.
+
+libsumo is one simulation per process: :func:`run_simulation` must not be called concurrently in
+one process (use processes for parallel runs).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .conventions import sumo_pose_to_dataset
+from .junctions import sumo_bin
+
+STEP_S = 0.1
+
+
+@dataclass
+class TlsProgram:
+    """The static program of one traffic light and what each link index controls."""
+
+    tls_id: str
+    durations: np.ndarray                     # (P,) phase durations [s]
+    states: list[str]                         # (P,) SUMO state strings, one char per link
+    links: list[list[tuple[str, str, str]]]   # per link index: [(in_lane, out_lane, via_lane)]
+
+
+@dataclass
+class SimRecord:
+    """Everything a run produced. Step k (0-based) is simulation time ``(k + 1) * STEP_S``."""
+
+    n_steps: int
+    agent_id: np.ndarray      # (A,) str, SUMO id ('v<k>' vehicles, 'p<k>' persons)
+    vclass: np.ndarray        # (A,) str, SUMO vClass
+    size: np.ndarray          # (A, 3) length, width, height [m]
+    row_step: np.ndarray      # (R,) int32 step index
+    row_agent: np.ndarray     # (R,) int32 index into agent_id
+    row_xy: np.ndarray        # (R, 2) box centre, local network frame [m]
+    row_heading: np.ndarray   # (R,) [rad, CCW from +x]
+    row_speed: np.ndarray     # (R,) [m/s]
+    tls: list[TlsProgram] = field(default_factory=list)
+    tls_phase: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int32))  # (T, L)
+    tls_remain: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (T, L) [s] to switch
+
+    @property
+    def times(self) -> np.ndarray:
+        """(T,) simulation time of each step [s]."""
+        return STEP_S * (np.arange(self.n_steps) + 1)
+
+
+def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float, seed: int) -> list[str]:
+    """The SUMO command line of a run (libsumo takes the same arguments as the binary)."""
+    return [sumo_bin('sumo'), '--net-file', str(net), '--route-files', str(routes),
+            '--step-length', f'{STEP_S}', '--begin', '0', '--end', f'{end_s:.1f}',
+            '--seed', str(int(seed)),
+            '--no-step-log', 'true', '--no-warnings', 'true', '--duration-log.disable', 'true',
+            # Teleports and collision teleports would make agents jump: never teleport.
+            '--time-to-teleport', '-1', '--collision.action', 'warn',
+            # Continuous lane changes over 3 s instead of SUMO's instantaneous jump to the next lane.
+            '--lanechange.duration', '3',
+            '--pedestrian.model', 'striping', '--ignore-route-errors', 'true',
+            '--xml-validation', 'never']
+
+
+def run_simulation(net: str | os.PathLike, routes: str | os.PathLike, n_steps: int,
+                   seed: int) -> SimRecord:
+    """Simulate ``n_steps`` steps of 0.1 s and record all agents and lights.
+
+    Deterministic: the same files and seed give the same record.
+    """
+    import libsumo as ls  # imported lazily: only the simulation needs it
+
+    os.environ.setdefault('SUMO_HOME', str(Path(sumo_bin('sumo')).parent.parent))
+    ls.start(sumo_command(net, routes, (n_steps + 1) * STEP_S, seed))
+    try:
+        return _record(ls, n_steps)
+    finally:
+        ls.close()
+
+
+def _record(ls, n_steps: int) -> SimRecord:
+    var = (ls.VAR_POSITION, ls.VAR_ANGLE, ls.VAR_SPEED)
+    index: dict[str, int] = {}
+    ids: list[str] = []
+    vcls: list[str] = []
+    sizes: list[tuple[float, float, float]] = []
+    steps: list[np.ndarray] = []
+    agents: list[np.ndarray] = []
+    vals: list[np.ndarray] = []  # per step (n, 4): front x, front y, angle [deg], speed
+
+    tls_ids = sorted(ls.trafficlight.getIDList())
+    programs = []
+    for tid in tls_ids:
+        logic = ls.trafficlight.getAllProgramLogics(tid)[0]
+        programs.append(TlsProgram(
+            tls_id=tid,
+            durations=np.array([p.duration for p in logic.phases], dtype=np.float64),
+            states=[p.state for p in logic.phases],
+            links=[[tuple(x) for x in link] for link in ls.trafficlight.getControlledLinks(tid)]))
+    tls_phase = np.zeros((n_steps, len(tls_ids)), np.int32)
+    tls_remain = np.zeros((n_steps, len(tls_ids)))
+
+    def register(aid: str, vclass: str, dims) -> None:
+        index[aid] = len(ids)
+        ids.append(aid)
+        vcls.append(vclass)
+        sizes.append(dims)
+
+    for k in range(n_steps):
+        ls.simulationStep()
+        now = ls.simulation.getTime()
+        # Subscribe newly inserted agents; their static attributes are read once.
+        for vid in ls.simulation.getDepartedIDList():
+            ls.vehicle.subscribe(vid, var)
+            register(vid, ls.vehicle.getVehicleClass(vid),
+                     (ls.vehicle.getLength(vid), ls.vehicle.getWidth(vid), ls.vehicle.getHeight(vid)))
+        for pid in ls.person.getIDList():
+            if pid not in index:
+                ls.person.subscribe(pid, var)
+                register(pid, 'pedestrian',
+                         (ls.person.getLength(pid), ls.person.getWidth(pid), ls.person.getHeight(pid)))
+        for res in (ls.vehicle.getAllSubscriptionResults(), ls.person.getAllSubscriptionResults()):
+            if not res:
+                continue
+            # Sorted so the row order (and everything derived from it) is deterministic.
+            keys = sorted(res)
+            rows = np.array([(*res[a][var[0]][:2], res[a][var[1]], res[a][var[2]]) for a in keys],
+                            dtype=np.float64)
+            steps.append(np.full(len(keys), k, np.int32))
+            agents.append(np.array([index[a] for a in keys], np.int32))
+            vals.append(rows)
+        for j, tid in enumerate(tls_ids):
+            tls_phase[k, j] = ls.trafficlight.getPhase(tid)
+            tls_remain[k, j] = ls.trafficlight.getNextSwitch(tid) - now
+
+    size = np.array(sizes, dtype=np.float64).reshape(-1, 3)
+    row_agent = np.concatenate(agents) if agents else np.zeros(0, np.int32)
+    v = np.concatenate(vals) if vals else np.zeros((0, 4))
+    # Persons are drawn from their position backwards too, so the same conversion applies.
+    centre, theta = sumo_pose_to_dataset(v[:, :2], v[:, 2], size[row_agent, 0])
+    return SimRecord(
+        n_steps=n_steps,
+        agent_id=np.array(ids, dtype='<U32'),
+        vclass=np.array(vcls, dtype='<U24'),
+        size=size,
+        row_step=np.concatenate(steps) if steps else np.zeros(0, np.int32),
+        row_agent=row_agent,
+        row_xy=centre,
+        row_heading=theta,
+        row_speed=v[:, 3],
+        tls=programs,
+        tls_phase=tls_phase,
+        tls_remain=tls_remain,
+    )

@@ -1,0 +1,1 @@
+"""pytest plugin for integration-testing a stack against the CoPAD nodes."""
