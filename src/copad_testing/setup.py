@@ -25,5 +25,7 @@ setup(
     entry_points={
         'console_scripts': [
         ],
+        # Makes the fixtures available to any pytest run in an environment with this package.
+        'pytest11': ['copad_testing = copad_testing.plugin'],
     },
 )

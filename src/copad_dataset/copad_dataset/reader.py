@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 
@@ -127,7 +127,7 @@ def _floats(table: _Table, name: str, *, allow_missing: bool = False) -> np.ndar
     if bad.any():
         i = int(np.argmax(bad))
         raise DatasetError(table.path, int(table.lines[i]), name,
-                           f'not a finite number: {table.columns[name][i]!r}')
+                           f'not a finite number: {str(table.columns[name][i])!r}')
     return values
 
 
@@ -140,8 +140,8 @@ def _constant(table: _Table, name: str) -> str:
     if differs.any():
         i = int(np.argmax(differs))
         raise DatasetError(table.path, int(table.lines[i]), name,
-                           f'{col[i]!r} differs from {col[0]!r} on line {int(table.lines[0])}; '
-                           'one file holds one scene at one intersection')
+                           f'{str(col[i])!r} differs from {str(col[0])!r} on line '
+                           f'{int(table.lines[0])}; one file holds one scene at one intersection')
     return str(col[0])
 
 
@@ -152,7 +152,8 @@ def _labels(table: _Table, name: str, known: tuple[str, ...]) -> np.ndarray:
     if unknown.any():
         i = int(np.argmax(unknown))
         raise DatasetError(table.path, int(table.lines[i]), name,
-                           f'unknown {name} {table.columns[name][i]!r}; known: {", ".join(known)}')
+                           f'unknown {name} {str(table.columns[name][i])!r}; '
+                           f'known: {", ".join(known)}')
     return col
 
 
@@ -309,7 +310,8 @@ def _drop_duplicates(path, view: ViewTracks, step, lines, strict: bool, report: 
         i = dup[j]
         raise DatasetError(path, int(lines[i]), conflict_col[j],
                            f'conflicting duplicate of line {int(lines[first[i]])} '
-                           f'(id {view.track_id[i]!r}, timestamp {view.timestamp[i]!r})')
+                           f'(id {str(view.track_id[i])!r}, '
+                           f'timestamp {float(view.timestamp[i])!r})')
     report.add('duplicate_row', int((~conflicting).sum()), path=path,
                detail='identical (id, timestamp) rows dropped')
     report.add('duplicate_conflict', int(conflicting.sum()), path=path,

@@ -12,6 +12,7 @@ def _err(path, **kw):
     with pytest.raises(DatasetError) as e:
         read_view(path, **kw)
     assert e.value.path == str(path)
+    assert 'np.' not in str(e.value)  # plain values in the message, not numpy reprs
     return e.value
 
 

@@ -75,6 +75,40 @@ def distance_matrix(pos_a, pos_b, cov_a=None, cov_b=None):
     return eucl, np.sqrt(np.maximum(d2, 0.0))
 
 
+def gated_cost(eucl, compatible, *, dh=None, use_heading=None, mahal=None,
+               config: FusionConfig | None = None, gate_scale: float = 1.0):
+    """Cost and feasibility from precomputed pair quantities (any common shape S).
+
+    eucl: Euclidean distance [m]; compatible: class compatibility (bool); dh: heading difference
+    mod pi [rad] (None = no heading term); use_heading: where dh is meaningful (bool, None = all);
+    mahal: Mahalanobis distance (used as the distance when given). Returns (cost, feasible), with
+    infeasible cells set to ``cost.infeasible``.
+    """
+    cfg = config or FusionConfig()
+    feasible = compatible & (eucl <= cfg.gate.max_distance * gate_scale)
+    dist = eucl
+    if mahal is not None:
+        feasible = feasible & (mahal <= cfg.gate.max_mahalanobis * gate_scale)
+        dist = mahal
+    cost = dist
+    if dh is not None:
+        if use_heading is not None:
+            dh = np.where(use_heading, dh, 0.0)
+        feasible = feasible & (dh <= cfg.gate.max_heading_diff + 1e-12)
+        if cfg.cost.heading_weight:
+            cost = cost + cfg.cost.heading_weight * dh
+    return np.where(feasible, cost, cfg.cost.infeasible), feasible
+
+
+def heading_usable(type_a, type_b, speed_a=None, speed_b=None, min_speed: float = 0.0):
+    """(N, M) bool: compare headings of this pair (no pedestrian; both fast enough, if speeds)."""
+    use = (type_codes(type_a)[:, None] != _PEDESTRIAN) & (type_codes(type_b)[None, :] != _PEDESTRIAN)
+    if speed_a is not None and speed_b is not None and min_speed > 0:
+        use = use & (np.asarray(speed_a)[:, None] >= min_speed) \
+            & (np.asarray(speed_b)[None, :] >= min_speed)
+    return use
+
+
 def cost_matrix(pos_a, pos_b, type_a, type_b, *, heading_a=None, heading_b=None, speed_a=None,
                 speed_b=None, cov_a=None, cov_b=None, config: FusionConfig | None = None,
                 gate_scale: float = 1.0):
@@ -90,27 +124,15 @@ def cost_matrix(pos_a, pos_b, type_a, type_b, *, heading_a=None, heading_b=None,
     n, m = len(pos_a), len(pos_b)
     if n == 0 or m == 0:
         return np.zeros((n, m)), np.zeros((n, m), dtype=bool)
-    mahal = cfg.cost.metric == 'mahalanobis' and cov_a is not None and cov_b is not None
-    eucl, md = distance_matrix(pos_a, pos_b, cov_a, cov_b) if mahal else \
+    use_m = cfg.cost.metric == 'mahalanobis' and cov_a is not None and cov_b is not None
+    eucl, md = distance_matrix(pos_a, pos_b, cov_a, cov_b) if use_m else \
         distance_matrix(pos_a, pos_b)
-    feasible = class_compatible(type_a, type_b) & (eucl <= cfg.gate.max_distance * gate_scale)
-    dist = eucl
-    if mahal:
-        feasible &= md <= cfg.gate.max_mahalanobis * gate_scale
-        dist = md
-    cost = dist
+    dh = use = None
     if heading_a is not None and heading_b is not None:
         dh = heading_diff_mod_pi(np.asarray(heading_a)[:, None], np.asarray(heading_b)[None, :])
-        use = (type_codes(type_a)[:, None] != _PEDESTRIAN) & (type_codes(type_b)[None, :] != _PEDESTRIAN)
-        if speed_a is not None and speed_b is not None and cfg.gate.heading_min_speed > 0:
-            use = use & (np.asarray(speed_a)[:, None] >= cfg.gate.heading_min_speed) \
-                & (np.asarray(speed_b)[None, :] >= cfg.gate.heading_min_speed)
-        dh = np.where(use, dh, 0.0)
-        feasible &= dh <= cfg.gate.max_heading_diff + 1e-12
-        if cfg.cost.heading_weight:
-            cost = cost + cfg.cost.heading_weight * dh
-    cost = np.where(feasible, cost, cfg.cost.infeasible)
-    return cost, feasible
+        use = heading_usable(type_a, type_b, speed_a, speed_b, cfg.gate.heading_min_speed)
+    return gated_cost(eucl, class_compatible(type_a, type_b), dh=dh, use_heading=use, mahal=md,
+                      config=cfg, gate_scale=gate_scale)
 
 
 @dataclass

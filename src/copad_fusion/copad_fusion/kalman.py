@@ -116,6 +116,39 @@ def update_masked(x, P, z, R, H, mask):
     return x, P
 
 
+def information_terms(z, R, H):
+    """Per-measurement information contributions: (H^T R^-1 H (B, 4, 4), H^T R^-1 z (B, 4)).
+
+    z (B, m), R (B, m, m) or (m, m), H (m, 4)."""
+    H = np.asarray(H, dtype=np.float64)
+    HtRinv = H.T @ np.linalg.inv(R)                                # (B|1, 4, m)
+    return HtRinv @ H, np.einsum('...ij,...j->...i', HtRinv, z)
+
+
+def update_information(x, P, terms, masks):
+    """Update with several independent measurements at once, in information form.
+
+    ``terms``: list of (A_s (B|1, 4, 4), b_s (B, 4)) from :func:`information_terms`; ``masks``:
+    list of (B,) bool, where source s measured. With Y = P^-1::
+
+        Y+ = Y + sum_s m_s H_s^T R_s^-1 H_s,     x+ = Y+^-1 (Y x + sum_s m_s H_s^T R_s^-1 z_s)
+
+    which equals applying the Kalman updates of the sources one after the other (the measurements
+    are conditionally independent). Rows with no measurement are unchanged.
+    """
+    Y = np.linalg.inv(P)
+    Yn = Y.copy()
+    y = np.einsum('bij,bj->bi', Y, x)
+    for (A, b), m in zip(terms, masks):
+        mf = m.astype(np.float64)
+        Yn += mf[:, None, None] * A
+        y += mf[:, None] * b
+    Pn = np.linalg.inv(Yn)
+    xn = np.einsum('bij,bj->bi', Pn, y)
+    any_m = np.logical_or.reduce(masks) if masks else np.zeros(len(x), bool)
+    return np.where(any_m[:, None], xn, x), np.where(any_m[:, None, None], Pn, P)
+
+
 def measurement_noise(position_std, velocity_std, n: int, with_velocity: bool = True) -> np.ndarray:
     """Diagonal R (n, 4, 4) (or (n, 2, 2) without velocity) from per-axis standard deviations."""
     diag = [position_std ** 2] * 2 + ([velocity_std ** 2] * 2 if with_velocity else [])

@@ -5,6 +5,9 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+#: Track.NO_TRACK: "no source track" in the provenance fields.
+NO_TRACK = np.uint64(2**64 - 1)
+
 
 def _z(*tail, dtype=np.float64):
     return np.zeros((0, *tail), dtype=dtype)
@@ -31,11 +34,12 @@ class TrackArrays:
     velocity: np.ndarray = field(default_factory=lambda: _z(3))                # (M, 3) [m/s]
     size: np.ndarray = field(default_factory=lambda: _z(3))                    # (M, 3) l, w, h [m]
     covariance: np.ndarray = field(default_factory=lambda: _z(4, 4))           # (M, 4, 4)
-    vehicle_track_ids: list = field(default_factory=list)   # M arrays of uint64 (provenance)
-    roadside_track_ids: list = field(default_factory=list)  # M arrays of uint64 (provenance)
+    # Provenance: the source track ids that fed each track at this frame, NO_TRACK where none.
+    vehicle_track_id: np.ndarray = field(default_factory=lambda: _z(dtype=np.uint64))   # (M,)
+    roadside_track_id: np.ndarray = field(default_factory=lambda: _z(dtype=np.uint64))  # (M,)
 
     PER_TRACK = ('id', 'source', 'type', 'sub_type', 'tag', 'agent_index', 'position', 'heading',
-                 'velocity', 'size', 'covariance')
+                 'velocity', 'size', 'covariance', 'vehicle_track_id', 'roadside_track_id')
 
     def __len__(self) -> int:
         return int(self.id.shape[0])
@@ -49,28 +53,22 @@ class TrackArrays:
                    tag=np.zeros(n, np.uint8), agent_index=np.zeros(n, np.uint8),
                    position=np.zeros((n, 3)), heading=np.zeros(n), velocity=np.zeros((n, 3)),
                    size=np.zeros((n, 3)), covariance=np.zeros((n, 4, 4)),
-                   vehicle_track_ids=[np.zeros(0, np.uint64) for _ in range(n)],
-                   roadside_track_ids=[np.zeros(0, np.uint64) for _ in range(n)])
+                   vehicle_track_id=np.full(n, NO_TRACK, np.uint64),
+                   roadside_track_id=np.full(n, NO_TRACK, np.uint64))
 
     def take(self, index) -> 'TrackArrays':
         """Tracks selected by an index array or boolean mask."""
         index = np.arange(len(self))[index]
         out = {name: getattr(self, name)[index] for name in self.PER_TRACK}
-        return TrackArrays(stamp_ns=self.stamp_ns, frame_id=self.frame_id,
-                           vehicle_track_ids=[self.vehicle_track_ids[i] for i in index],
-                           roadside_track_ids=[self.roadside_track_ids[i] for i in index], **out)
+        return TrackArrays(stamp_ns=self.stamp_ns, frame_id=self.frame_id, **out)
 
     def equals(self, other: 'TrackArrays') -> bool:
         """Exact equality of every field (NaN == NaN)."""
         if (self.stamp_ns, self.frame_id, len(self)) != (other.stamp_ns, other.frame_id, len(other)):
             return False
-        for name in self.PER_TRACK:
-            if not np.array_equal(getattr(self, name), getattr(other, name), equal_nan=True):
-                return False
-        return all(np.array_equal(a, b) for a, b in zip(self.vehicle_track_ids,
-                                                          other.vehicle_track_ids)) and \
-            all(np.array_equal(a, b) for a, b in zip(self.roadside_track_ids,
-                                                      other.roadside_track_ids))
+        return all(np.array_equal(getattr(self, name), getattr(other, name),
+                                  equal_nan=getattr(self, name).dtype.kind == 'f')
+                   for name in self.PER_TRACK)
 
 
 @dataclass

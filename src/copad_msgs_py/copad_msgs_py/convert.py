@@ -3,8 +3,7 @@
 One implementation serves both message worlds: the rclpy classes (``copad_msgs.msg``) and the
 rosbags typestore classes (:func:`copad_msgs_py.typestore.typestore`). Both have the same field names,
 so *reading* a message is duck-typed, and *building* one goes through a :class:`MessageFactory`
-that knows the classes and the one place where the two differ (rclpy wants ``array.array`` for
-unbounded integer sequences, rosbags wants numpy arrays).
+that knows the classes (every field is passed by keyword; numeric arrays are passed as numpy arrays, which both accept).
 
 Validation (``strict=True``, the default): NaN/inf in any float field, a covariance of the wrong
 length and enum values outside the named constants raise :class:`MessageConversionError` naming
@@ -13,8 +12,6 @@ the field (``tracks[3].position.x``). With ``strict=False`` these are passed thr
 report why; the nodes use that mode and :mod:`copad_fusion.validation`.
 """
 from __future__ import annotations
-
-import array
 
 import numpy as np
 
@@ -29,12 +26,8 @@ NS = 1_000_000_000
 class MessageFactory:
     """The message classes of one world (rclpy or rosbags) under one interface."""
 
-    def __init__(self, classes: dict, int_sequence):
+    def __init__(self, classes: dict):
         self.c = classes
-        self._int_sequence = int_sequence
-
-    def u64_seq(self, values) -> object:
-        return self._int_sequence(np.asarray(values, dtype=np.uint64))
 
     def time(self, ns: int):
         sec, nsec = divmod(int(ns), NS)
@@ -71,7 +64,7 @@ def rclpy_factory() -> MessageFactory:
                        AgentPrediction=m.AgentPrediction, PredictionArray=m.PredictionArray,
                        LaneSegment=m.LaneSegment, LaneMap=m.LaneMap, TrafficLight=m.TrafficLight,
                        TrafficLightArray=m.TrafficLightArray)
-        _RCLPY_FACTORY = MessageFactory(classes, lambda a: array.array('Q', a.tolist()))
+        _RCLPY_FACTORY = MessageFactory(classes)
     return _RCLPY_FACTORY
 
 
@@ -86,8 +79,7 @@ def rosbags_factory(store=None) -> MessageFactory:
     for name in ('Track', 'TrackArray', 'PredictedMode', 'AgentPrediction', 'PredictionArray',
                  'LaneSegment', 'LaneMap', 'TrafficLight', 'TrafficLightArray'):
         classes[name] = t[f'copad_msgs/msg/{name}']
-    # rosbags' Header/Time classes carry a __msgtype__ and need every field as a keyword.
-    return MessageFactory(classes, lambda a: a.astype(np.uint64))
+    return MessageFactory(classes)
 
 
 def stamp_ns(header) -> int:
@@ -141,8 +133,8 @@ def track_array_to_arrays(msg, *, strict: bool = True) -> TrackArrays:
     out.velocity = floats[:, 4:7]
     out.size = floats[:, 7:10]
     out.covariance = np.stack(cov).reshape(m, 4, 4)
-    out.vehicle_track_ids = [np.asarray(t.vehicle_track_ids, dtype=np.uint64) for t in tracks]
-    out.roadside_track_ids = [np.asarray(t.roadside_track_ids, dtype=np.uint64) for t in tracks]
+    prov = np.array([(t.vehicle_track_id, t.roadside_track_id) for t in tracks], dtype=np.uint64)
+    out.vehicle_track_id, out.roadside_track_id = prov[:, 0].copy(), prov[:, 1].copy()
     if strict:
         validate_track_arrays(out)
     return out
@@ -168,7 +160,7 @@ def arrays_to_track_array(a: TrackArrays, factory: MessageFactory | None = None,
     if strict:
         validate_track_arrays(a)
     Track = f.c['Track']
-    ids = a.id.tolist()
+    ids, veh_ids, road_ids = a.id.tolist(), a.vehicle_track_id.tolist(), a.roadside_track_id.tolist()
     small = np.stack([a.source, a.type, a.sub_type, a.tag, a.agent_index], axis=1).tolist()
     pos, vel, size = a.position.tolist(), a.velocity.tolist(), a.size.tolist()
     heading = a.heading.tolist()
@@ -178,8 +170,7 @@ def arrays_to_track_array(a: TrackArrays, factory: MessageFactory | None = None,
                     position=f.point(*pos[i]), heading=heading[i],
                     velocity=f.vector3(*vel[i]), size=f.vector3(*size[i]),
                     covariance=cov[i].copy(),
-                    vehicle_track_ids=f.u64_seq(a.vehicle_track_ids[i]),
-                    roadside_track_ids=f.u64_seq(a.roadside_track_ids[i]))
+                    vehicle_track_id=veh_ids[i], roadside_track_id=road_ids[i])
               for i in range(len(a))]
     return f.c['TrackArray'](header=f.header(a.stamp_ns, a.frame_id), tracks=tracks)
 

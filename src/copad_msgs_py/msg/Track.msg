@@ -54,7 +54,11 @@ geometry_msgs/Vector3 size    # box length (x, along heading), width (y), height
 # All zeros means "unknown"; the fusion then uses its configured per-source noise.
 float64[16] covariance
 
-# Provenance of fused tracks (source == SOURCE_FUSED): ids of the vehicle-side and roadside
-# tracks that fed this fused track at this frame. Empty when that side did not contribute.
-uint64[] vehicle_track_ids
-uint64[] roadside_track_ids
+# Provenance of fused tracks (source == SOURCE_FUSED): the vehicle-side and the roadside track that
+# fed this fused track at this frame (association is one-to-one per frame), NO_TRACK where that side
+# did not contribute. Source tracks carry their own id on their side and NO_TRACK on the other.
+# (Scalars rather than uint64[]: Fast CDR pads empty 8-byte sequences where other CDR readers,
+# e.g. rosbags, do not, which breaks bag interoperability.)
+uint64 NO_TRACK = 18446744073709551615
+uint64 vehicle_track_id
+uint64 roadside_track_id

@@ -106,9 +106,10 @@ def _stream(rng: np.random.Generator, rate_per_h: float, horizon_s: float, from_
             kind = kinds[int(np.searchsorted(np.cumsum(kind_p), kind_u * kind_p.sum()))]
         else:
             kind = stream
-        # Pedestrians: start 5-80 m before the junction on the approach's sidewalk and stop 5-80 m
-        # after it, so they cross while the scenes look at the junction.
-        depart_pos = ARM_LENGTH_M - 5.0 - 75.0 * pos_a
+        # Pedestrians: start 30-100 m from the outer end of the approach's sidewalk (which is
+        # shortened by the junction) and stop 5-80 m after the junction, so they cross while the
+        # scenes look at the junction.
+        depart_pos = ARM_LENGTH_M - 30.0 - 70.0 * pos_a
         arrival_pos = 5.0 + 75.0 * pos_b
         out.append(Departure(round(t, 1), kind, from_arm, to_arm, depart_pos, arrival_pos))
 

@@ -15,10 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .conventions import sumo_pose_to_dataset
+from .conventions import front_to_centre, sumo_angle_to_theta
 from .junctions import sumo_bin
+from .smoothing import (PERSON_JUMP_THRESHOLD_M, PERSON_RAMP_STEPS, repair_jumps, smooth_heading,
+                        smooth_path, smooth_person)
 
 STEP_S = 0.1
+PED_MODEL = 'striping'
 
 
 @dataclass
@@ -64,7 +67,7 @@ def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float
             '--time-to-teleport', '-1', '--collision.action', 'warn',
             # Continuous lane changes over 3 s instead of SUMO's instantaneous jump to the next lane.
             '--lanechange.duration', '3',
-            '--pedestrian.model', 'striping', '--ignore-route-errors', 'true',
+            '--pedestrian.model', PED_MODEL, '--ignore-route-errors', 'true',
             '--xml-validation', 'never']
 
 
@@ -140,21 +143,56 @@ def _record(ls, n_steps: int) -> SimRecord:
             tls_remain[k, j] = ls.trafficlight.getNextSwitch(tid) - now
 
     size = np.array(sizes, dtype=np.float64).reshape(-1, 3)
+    vclass = np.array(vcls, dtype='<U24')
+    row_step = np.concatenate(steps) if steps else np.zeros(0, np.int32)
     row_agent = np.concatenate(agents) if agents else np.zeros(0, np.int32)
     v = np.concatenate(vals) if vals else np.zeros((0, 4))
-    # Persons are drawn from their position backwards too, so the same conversion applies.
-    centre, theta = sumo_pose_to_dataset(v[:, :2], v[:, 2], size[row_agent, 0])
+    xy, theta, speed = _clean_tracks(row_step, row_agent, v, size, vclass)
     return SimRecord(
         n_steps=n_steps,
         agent_id=np.array(ids, dtype='<U32'),
-        vclass=np.array(vcls, dtype='<U24'),
+        vclass=vclass,
         size=size,
-        row_step=np.concatenate(steps) if steps else np.zeros(0, np.int32),
+        row_step=row_step,
         row_agent=row_agent,
-        row_xy=centre,
+        row_xy=xy,
         row_heading=theta,
-        row_speed=v[:, 3],
+        row_speed=speed,
         tls=programs,
         tls_phase=tls_phase,
         tls_remain=tls_remain,
     )
+
+
+def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, size: np.ndarray,
+                  vclass: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Dataset-convention rows (centre (R, 2), theta (R,), speed (R,)) from SUMO's raw rows
+    (R, 4: front x, front y, angle [deg], speed), with SUMO's artefacts repaired per track
+    (see :mod:`copad_sim.smoothing`)."""
+    front_theta = sumo_angle_to_theta(raw[:, 2])
+    xy = np.empty((len(raw), 2))
+    theta = np.empty(len(raw))
+    speed = raw[:, 3].copy()
+    order = np.lexsort((row_step, row_agent))
+    a_sorted, s_sorted = row_agent[order], row_step[order]
+    # A track is a run of consecutive steps of one agent (an agent leaves SUMO only once).
+    brk = np.nonzero((np.diff(a_sorted) != 0) | (np.diff(s_sorted) != 1))[0] + 1
+    for seg in np.split(order, brk):
+        if not len(seg):
+            continue
+        agent = row_agent[seg[0]]
+        length = size[agent, 0]
+        if vclass[agent] == 'pedestrian':
+            # A person's box is 0.5 m long: convert with SUMO's flickering angle first, then
+            # repair and smooth the centre path itself.
+            centre = front_to_centre(raw[seg, :2], front_theta[seg], length)
+            centre = repair_jumps(centre, front_theta[seg], speed[seg], STEP_S,
+                                  threshold=PERSON_JUMP_THRESHOLD_M, ramp=PERSON_RAMP_STEPS)
+            centre, th, speed[seg] = smooth_person(centre, front_theta[seg], STEP_S)
+        else:
+            th = smooth_heading(front_theta[seg])
+            centre = smooth_path(repair_jumps(front_to_centre(raw[seg, :2], th, length), th,
+                                              speed[seg], STEP_S))
+        xy[seg] = centre
+        theta[seg] = th
+    return xy, theta, speed

@@ -1,0 +1,330 @@
+"""The paper's early fusion of one scene (CoPAD, sec. III-B): Hungarian matching + Kalman filter.
+
+    T_matched   = H(T_V, T_I)                 (Hungarian algorithm on a distance cost)
+    T_unmatched = T_V u T_I - T_matched
+    T_fusion    = K(T_matched) u T_unmatched   (Kalman filter over each matched pair)
+
+Steps of :func:`fuse_scene`:
+
+1. History = the first ``offline.history_steps`` (50) steps of the scene's 10 Hz grid; the future
+   is not fused (the model's targets are the vehicle-side future, copied unchanged when
+   ``offline.include_future``).
+2. Both views are put on the grid; roadside headings are un-flipped (:func:`angles.unflip_grid`).
+3. Matching ONCE per scene on two anchor steps. ``anchor_mode='scene'`` (the paper): the first
+   and the last history step. For a pair, the cost is the mean of the association costs
+   (:mod:`association`: distance + heading term mod pi) over the anchors where BOTH tracks exist;
+   a pair is feasible when the classes are compatible, at least one anchor has both tracks, and
+   every such anchor is inside the gates. A pair of tracks that never coexist at an anchor is not
+   matched (short tracks in the middle of the history stay unmatched, as in the paper).
+   ``anchor_mode='overlap'``: the anchors are the first and the last step the two tracks have in
+   common (a generalisation that also matches short tracks).
+4. Each matched pair is Kalman-filtered over the history (constant velocity, sec. kalman): at
+   every step the vehicle and the roadside measurement, where present, are both applied with
+   their own R (information form, :func:`kalman.update_information`), so a gap in one view is
+   filled by the other. Rows are written at every step where either view saw the object.
+5. Unmatched tracks of both views are kept unchanged (roadside headings un-flipped).
+
+Output rows (a :class:`ViewTracks` in the cooperative-view layout):
+- ``track_id``: the vehicle-side id for matched and vehicle-only tracks; roadside-only tracks get
+  ``offline.roadside_id_prefix + id`` (prefix repeated until no vehicle id collides);
+- ``from_side``: 'fused' (matched), 'veh' (vehicle-only, and all future rows), 'inf';
+- ``car_side_id`` / ``road_side_id``: the source track ids ('' for a side that did not contribute);
+- ``obj_type``, ``sub_type``, ``tag``: from the vehicle side ('OTHERS' for roadside-only tracks);
+- fused rows: x, y, v_x, v_y from the filter; z, size, heading from the vehicle where it saw the
+  object at that step, else from the roadside (its heading aligned mod pi with the nearest
+  vehicle-side heading).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from copad_dataset.scene import STEP_S, AgentGrid, Scene, ViewTracks
+
+from .angles import align_mod_pi, heading_diff_mod_pi, unflip_grid
+from .association import class_compatible, gated_cost, heading_usable, solve
+from .config import FusionConfig
+
+
+@dataclass
+class FusionMatches:
+    """Matched pairs of one scene (ids as in the views) and the unmatched ids of each view."""
+
+    vehicle_ids: np.ndarray       # (K,) str
+    roadside_ids: np.ndarray      # (K,) str
+    cost: np.ndarray              # (K,) association cost of each pair
+    unmatched_vehicle: np.ndarray  # (.,) str
+    unmatched_roadside: np.ndarray  # (.,) str
+
+
+def history_timestamps(scene: Scene, steps: int) -> np.ndarray:
+    """The first ``steps`` timestamps of the scene grid (10 Hz)."""
+    return scene.timestamps()[:steps]
+
+
+def _history_grid(view: ViewTracks | None, ts: np.ndarray) -> AgentGrid:
+    # to_grid ignores rows off the grid, so the future rows need no filtering here.
+    return (view if view is not None else ViewTracks()).to_grid(ts)
+
+
+def _prepare(scene: Scene, cfg: FusionConfig):
+    ts = history_timestamps(scene, cfg.offline.history_steps)
+    gv = _history_grid(scene.vehicle, ts)
+    gi = _history_grid(scene.infrastructure, ts)
+    gi.heading = unflip_grid(gi.heading, gi.velocity, gi.valid, cfg.online.min_speed_for_unflip)
+    return ts, gv, gi
+
+
+def _anchor_steps(gv: AgentGrid, gi: AgentGrid, mode: str) -> np.ndarray:
+    """(N, M, 2) anchor step indices per pair."""
+    n, m, t = gv.num_agents, gi.num_agents, len(gv.timestamps)
+    if mode == 'scene':
+        return np.broadcast_to(np.array([0, t - 1]), (n, m, 2))
+    common = gv.valid[:, None, :] & gi.valid[None, :, :]          # (N, M, T)
+    first = np.argmax(common, axis=2)
+    last = t - 1 - np.argmax(common[:, :, ::-1], axis=2)
+    return np.stack([first, last], axis=2)
+
+
+def _match(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
+    """Hungarian matching on the anchors -> (Association, cost matrix (N, M))."""
+    n, m = gv.num_agents, gi.num_agents
+    if n == 0 or m == 0 or len(gv.timestamps) == 0:
+        return solve(np.zeros((n, m)), np.zeros((n, m), bool)), np.zeros((n, m))
+    sa = _anchor_steps(gv, gi, cfg.offline.anchor_mode)           # (N, M, 2)
+    ii = np.arange(n)[:, None, None]
+    jj = np.arange(m)[None, :, None]
+    both = gv.valid[ii, sa] & gi.valid[jj, sa]                    # (N, M, 2)
+    dp = gv.position[ii, sa, :2] - gi.position[jj, sa, :2]        # (N, M, 2, 2)
+    eucl = np.hypot(dp[..., 0], dp[..., 1])                       # (N, M, 2)
+    mahal = None
+    if cfg.cost.metric == 'mahalanobis':
+        s2 = cfg.noise.vehicle.position_std ** 2 + cfg.noise.roadside.position_std ** 2
+        mahal = eucl / np.sqrt(s2)
+    dh = heading_diff_mod_pi(gv.heading[ii, sa], gi.heading[jj, sa])
+    sv = np.hypot(*np.moveaxis(gv.velocity[ii, sa], -1, 0))
+    si = np.hypot(*np.moveaxis(gi.velocity[jj, sa], -1, 0))
+    use = heading_usable(gv.obj_type, gi.obj_type)[..., None]
+    if cfg.gate.heading_min_speed > 0:
+        use = use & (sv >= cfg.gate.heading_min_speed) & (si >= cfg.gate.heading_min_speed)
+    compat = class_compatible(gv.obj_type, gi.obj_type)[..., None]
+    cost_a, feas_a = gated_cost(eucl, compat, dh=dh, use_heading=use, mahal=mahal, config=cfg)
+    n_both = both.sum(axis=2)
+    feasible = (n_both > 0) & np.all(feas_a | ~both, axis=2)
+    cost = np.where(feasible, (np.where(both, cost_a, 0.0)).sum(axis=2) / np.maximum(n_both, 1),
+                    cfg.cost.infeasible)
+    return solve(cost, feasible), cost
+
+
+def fusion_matches(scene: Scene, config: FusionConfig | None = None) -> FusionMatches:
+    """The vehicle/roadside pairs :func:`fuse_scene` fuses (ids as in the views)."""
+    cfg = config or FusionConfig()
+    _, gv, gi = _prepare(scene, cfg)
+    assoc, cost = _match(gv, gi, cfg)
+    mv, mi = assoc.matches[:, 0], assoc.matches[:, 1]
+    return FusionMatches(gv.track_id[mv], gi.track_id[mi], cost[mv, mi],
+                         gv.track_id[assoc.unmatched_a], gi.track_id[assoc.unmatched_b])
+
+
+def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
+    """Filter K pairs over T steps with both sources' measurements (constant velocity).
+
+    zv, zi (K, T, 4) [x, y, vx, vy] (local frame); mv, mi (K, T) bool (source measured).
+    Returns x (K, T, 4), the filtered state after each step's update (meaningful from each pair's
+    first measurement on), and the per-axis covariance P2 (K, T, 2, 2) over [p, v].
+
+    Structure used (all exact for this model):
+
+    - F, Q and the per-source R (diagonal, equal for both axes: the dataset carries no
+      covariances) are the same for the x and the y axis, and so is the initial P; the 4x4
+      covariance stays block-diagonal with one 2x2 block P2 shared by [x, vx] and [y, vy]. The
+      filter runs on that block, with the state as a (2, 2) array [[x, y], [vx, vy]].
+    - The two sources' measurements of one step are independent, so their sequential updates
+      equal one update with the information-weighted combination: per component c (position,
+      velocity) w_c = w_c,veh + w_c,inf (w = 1/sigma^2, 0 where a source did not measure) and
+      z_c = (w_c,veh z_c,veh + w_c,inf z_c,inf) / w_c.
+    - With W = diag(w_p, w_v), the gain is K = P W (I + P W)^-1 (= P (P + W^-1)^-1, valid for
+      w = 0, i.e. no measurement), written out for 2x2: with PW = [[a, b], [c, d]] and
+      e = ad - bc, K = (PW + e I) / (1 + a + d + e). Then x <- x + K (z - x), P <- (I - K) P.
+    - A pair starts at its first measurement: x = the combined measurement, P = W^-1 (velocity
+      std ``noise.initial_velocity_std`` when neither source gives velocity).
+    """
+    k, t = mv.shape
+    nv, ni = cfg.noise.vehicle, cfg.noise.roadside
+    fv, fi = mv.astype(np.float64), mi.astype(np.float64)
+    w = np.zeros((k, t, 2))                                                 # [w_p, w_v]
+    num = np.zeros((k, t, 2, 2))                                            # sum w z, [p|v, axis]
+    for f, src, z in ((fv, nv, zv), (fi, ni, zi)):
+        wp = f / src.position_std ** 2
+        wv = f / src.velocity_std ** 2 if src.use_velocity else np.zeros_like(f)
+        w[..., 0] += wp
+        w[..., 1] += wv
+        num[..., 0, :] += wp[..., None] * z[..., :2]
+        num[..., 1, :] += wv[..., None] * z[..., 2:]
+    wsafe = np.where(w > 0, w, 1.0)
+    zc = num / wsafe[..., None]                                             # (K, T, 2, 2)
+    measured = mv | mi
+    first = np.argmax(measured, axis=1)                                     # (K,)
+    init = np.zeros((k, t), bool)
+    init[np.arange(k), first] = measured[np.arange(k), first]
+    p0 = np.zeros((k, t, 2, 2))
+    p0[..., 0, 0] = 1.0 / wsafe[..., 0]
+    p0[..., 1, 1] = np.where(w[..., 1] > 0, 1.0 / wsafe[..., 1], cfg.noise.initial_velocity_std ** 2)
+    zc[..., 1, :] *= (w[..., 1] > 0)[..., None]                           # no velocity info -> 0
+    w = np.where(init[..., None], 0.0, w)                                  # the init step: no update
+    # Per-component flat arrays (K,) make each step ~60 cheap element-wise operations.
+    q = cfg.noise.process_accel_std ** 2
+    qa, qb, qc = 0.25 * dt ** 4 * q, 0.5 * dt ** 3 * q, dt ** 2 * q         # Q = [[qa, qb], [qb, qc]]
+    wp_all, wv_all = w[..., 0].T.copy(), w[..., 1].T.copy()                # (T, K)
+    zc_t = np.ascontiguousarray(np.moveaxis(zc, 1, 0))                     # (T, K, 2, 2)
+    starts = [np.flatnonzero(init[:, s]) for s in range(t)]
+    px, py, vx, vy = (np.zeros(k) for _ in range(4))
+    p11, p12, p22 = np.ones(k), np.zeros(k), np.ones(k)
+    out = np.zeros((t, 7, k))                                               # px py vx vy p11 p12 p22
+    for s in range(t):
+        if s:                                                               # predict
+            px = px + dt * vx
+            py = py + dt * vy
+            p11 = p11 + (2.0 * dt) * p12 + (dt * dt) * p22 + qa
+            p12 = p12 + dt * p22 + qb
+            p22 = p22 + qc
+        r = starts[s]
+        if r.size:                                                          # track starts
+            z0 = zc_t[s, r]
+            px[r], py[r], vx[r], vy[r] = z0[:, 0, 0], z0[:, 0, 1], z0[:, 1, 0], z0[:, 1, 1]
+            p11[r], p12[r], p22[r] = p0[r, s, 0, 0], 0.0, p0[r, s, 1, 1]
+        wp, wv = wp_all[s], wv_all[s]
+        a, b, c, d = p11 * wp, p12 * wv, p12 * wp, p22 * wv                 # P W
+        e = a * d - b * c
+        den = 1.0 / (1.0 + a + d + e)
+        g11, g12, g21, g22 = (a + e) * den, b * den, c * den, (d + e) * den  # gain K
+        z = zc_t[s]
+        rpx, rpy, rvx, rvy = z[:, 0, 0] - px, z[:, 0, 1] - py, z[:, 1, 0] - vx, z[:, 1, 1] - vy
+        px = px + g11 * rpx + g12 * rvx
+        py = py + g11 * rpy + g12 * rvy
+        vx = vx + g21 * rpx + g22 * rvx
+        vy = vy + g21 * rpy + g22 * rvy
+        p11, p12, p22 = (p11 - g11 * p11 - g12 * p12, p12 - g11 * p12 - g12 * p22,
+                         p22 - g21 * p12 - g22 * p22)
+        out[s] = (px, py, vx, vy, p11, p12, p22)
+    xs = out[:, :4].transpose(2, 0, 1)                                       # (K, T, 4)
+    Ps = np.zeros((k, t, 2, 2))
+    Ps[..., 0, 0], Ps[..., 0, 1], Ps[..., 1, 1] = out[:, 4].T, out[:, 5].T, out[:, 6].T
+    Ps[..., 1, 0] = Ps[..., 0, 1]
+    return xs, Ps
+
+
+def _fill_nearest(values, valid):
+    """Per row, replace invalid entries by the nearest earlier valid one (else the next one)."""
+    k, t = valid.shape
+    steps = np.broadcast_to(np.arange(t), (k, t))
+    last = np.maximum.accumulate(np.where(valid, steps, -1), axis=1)
+    nxt = np.minimum.accumulate(np.where(valid, steps, t)[:, ::-1], axis=1)[:, ::-1]
+    idx = np.where(last >= 0, last, np.minimum(nxt, t - 1))
+    return np.take_along_axis(values, idx, axis=1)
+
+
+class _Assembler:
+    """Collects output rows as (per-track string table, per-row numeric arrays) and materialises
+    the per-row string columns once, already sorted (unicode arrays are costly to copy)."""
+
+    _TABLE = (('track_id', '<U32'), ('obj_type', '<U24'), ('sub_type', '<U24'), ('tag', '<U24'),
+              ('from_side', '<U8'), ('car_side_id', '<U32'), ('road_side_id', '<U32'))
+
+    def __init__(self):
+        self.tables, self.rows, self.n_tracks = [], [], 0
+
+    def add(self, n_tracks, track_index, timestamp, position, size, heading, velocity, **table):
+        if len(track_index) == 0:
+            return
+        self.tables.append({k: np.broadcast_to(np.asarray(table[k], dtype=d), (n_tracks,))
+                            for k, d in self._TABLE})
+        self.rows.append((track_index + self.n_tracks, timestamp, position, size, heading, velocity))
+        self.n_tracks += n_tracks
+
+    def view(self) -> ViewTracks:
+        if not self.rows:
+            return ViewTracks()
+        table = {k: np.concatenate([t[k] for t in self.tables]).astype(d) for k, d in self._TABLE}
+        tidx, stamp, pos, size, heading, vel = (np.concatenate(c) for c in zip(*self.rows))
+        _, id_rank = np.unique(table['track_id'], return_inverse=True)   # string order of ids
+        order = np.lexsort((id_rank[tidx], np.rint(stamp / 1e-3).astype(np.int64)))
+        t = tidx[order]
+        return ViewTracks(timestamp=stamp[order], position=pos[order], size=size[order],
+                          heading=heading[order], velocity=vel[order],
+                          vic_tag=np.full(len(t), '', '<U24'),
+                          **{k: table[k][t] for k, _ in self._TABLE})
+
+
+def roadside_output_ids(roadside_ids, vehicle_ids, prefix: str = 'inf-') -> np.ndarray:
+    """``prefix + id`` for roadside-only tracks, the prefix repeated until no vehicle id collides."""
+    roadside_ids = np.asarray(roadside_ids).astype(str)
+    vehicle_ids = np.asarray(vehicle_ids).astype(str)
+    p = prefix or 'inf-'
+    while True:
+        out = np.char.add(p, roadside_ids)
+        if not np.isin(out, vehicle_ids).any():
+            return out.astype('<U32')
+        p = p + prefix
+
+
+def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
+    """Fused rows of one scene (history fused, vehicle future copied); see the module docstring."""
+    cfg = config or FusionConfig()
+    ts, gv, gi = _prepare(scene, cfg)
+    assoc, _ = _match(gv, gi, cfg)
+    iv, ii = assoc.matches[:, 0], assoc.matches[:, 1]
+    origin = np.asarray(scene.origin, dtype=np.float64)[:2]
+    out = _Assembler()
+
+    # --- matched pairs: Kalman fusion over the history
+    if len(iv):
+        mv, mi = gv.valid[iv], gi.valid[ii]                         # (K, T)
+        zv = np.concatenate([gv.position[iv, :, :2] - origin, gv.velocity[iv]], axis=-1)
+        zi = np.concatenate([gi.position[ii, :, :2] - origin, gi.velocity[ii]], axis=-1)
+        xs, _ = kalman_fuse_pairs(zv, mv, zi, mi, cfg, STEP_S)
+        ref_heading = _fill_nearest(gv.heading[iv], mv)
+        heading = np.where(mv, gv.heading[iv], align_mod_pi(gi.heading[ii], ref_heading))
+        z = np.where(mv, gv.position[iv, :, 2], gi.position[ii, :, 2])
+        size = np.where(mv[..., None], gv.size[iv], gi.size[ii])
+        k, s = np.nonzero(mv | mi)
+        pos = np.concatenate([xs[k, s, :2] + origin, z[k, s, None]], axis=1)
+        out.add(len(iv), k, ts[s], pos, size[k, s], heading[k, s], xs[k, s, 2:],
+                track_id=gv.track_id[iv], obj_type=gv.obj_type[iv], sub_type=gv.sub_type[iv],
+                tag=gv.tag[iv], from_side='fused', car_side_id=gv.track_id[iv],
+                road_side_id=gi.track_id[ii])
+
+    # --- vehicle-only tracks: unchanged
+    uv = assoc.unmatched_a
+    if len(uv):
+        k, s = np.nonzero(gv.valid[uv])
+        a = uv[k]
+        out.add(len(uv), k, ts[s], gv.position[a, s], gv.size[a, s], gv.heading[a, s],
+                gv.velocity[a, s], track_id=gv.track_id[uv], obj_type=gv.obj_type[uv],
+                sub_type=gv.sub_type[uv], tag=gv.tag[uv], from_side='veh',
+                car_side_id=gv.track_id[uv], road_side_id='')
+
+    # --- roadside-only tracks: unchanged but for the un-flipped heading and a prefixed id
+    ui = assoc.unmatched_b
+    if len(ui):
+        out_ids = roadside_output_ids(gi.track_id[ui], gv.track_id, cfg.offline.roadside_id_prefix)
+        k, s = np.nonzero(gi.valid[ui])
+        a = ui[k]
+        out.add(len(ui), k, ts[s], gi.position[a, s], gi.size[a, s], gi.heading[a, s],
+                gi.velocity[a, s], track_id=out_ids, obj_type=gi.obj_type[ui],
+                sub_type=gi.sub_type[ui], tag='OTHERS', from_side='inf', car_side_id='',
+                road_side_id=gi.track_id[ui])
+
+    # --- the vehicle-side future, unchanged (the prediction targets)
+    veh = scene.vehicle
+    if cfg.offline.include_future and veh is not None and len(veh) and len(ts):
+        r = np.flatnonzero(veh.timestamp > ts[-1] + 1e-3)
+        if len(r):
+            ids, first, k = np.unique(veh.track_id[r], return_index=True, return_inverse=True)
+            f = r[first]
+            out.add(len(ids), k, veh.timestamp[r], veh.position[r], veh.size[r], veh.heading[r],
+                    veh.velocity[r], track_id=ids, obj_type=veh.obj_type[f],
+                    sub_type=veh.sub_type[f], tag=veh.tag[f], from_side='veh', car_side_id=ids,
+                    road_side_id='')
+    return out.view()

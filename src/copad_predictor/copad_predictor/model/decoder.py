@@ -1,0 +1,110 @@
+"""Anchor-oriented decoder (AoD): sparse anchors per mode + an MLP-Mixer over future patches.
+
+1. Anchors: an MLP predicts, for every mode, ``num_anchors`` positions at the anchor steps
+   (2 anchors: midpoint step 25 and endpoint step 50), in the agent's frame relative to its last
+   observed position. They are supervised by the ground truth (Huber, ``loss.py``).
+2. Prior: the anchors (and the origin at step 0) are joined piecewise linearly into a rough
+   50-step trajectory (held constant after the last anchor; all zeros with 0 anchors).
+3. MLP-Mixer: the future is cut into P = future_steps / decoder_patch tokens; token p starts as
+   a projection of the mode embedding + a learned patch embedding + an embedding of the prior's
+   positions in patch p and of all anchors. Mixer blocks alternate token mixing (across the P
+   patches) and channel mixing. Each token outputs its patch's residual to the prior (Laplace
+   location) and Laplace scale (ELU + 1 + 1e-3); the mean token gives the mode's logit.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..config import CoPADConfig
+from .layers import mlp
+
+#: Metres -> network units for positions fed back into the decoder.
+POSITION_SCALE = 0.1
+
+
+def interpolation_matrix(anchor_steps: tuple[int, ...], future_steps: int) -> torch.Tensor:
+    """(F, A) weights: prior[t] = sum_a W[t, a] anchor[a], piecewise linear from the origin
+    (step 0) through the anchors, constant after the last one."""
+    a = len(anchor_steps)
+    w = torch.zeros(future_steps, a)
+    if a == 0:
+        return w
+    knots = [0, *anchor_steps]
+    for t in range(1, future_steps + 1):
+        if t >= knots[-1]:
+            w[t - 1, a - 1] = 1.0
+            continue
+        seg = next(i for i in range(1, len(knots)) if t <= knots[i])
+        lo, hi = knots[seg - 1], knots[seg]
+        frac = (t - lo) / (hi - lo)
+        w[t - 1, seg - 1] += frac                 # anchor index seg-1 is knot seg
+        if seg - 2 >= 0:
+            w[t - 1, seg - 2] += 1.0 - frac       # previous anchor (knot 0 is the origin)
+    return w
+
+
+class MixerBlock(nn.Module):
+    """x (..., P, d) -> (..., P, d): token-mixing MLP across P, then channel-mixing MLP."""
+
+    def __init__(self, tokens: int, dim: int, token_ratio: int, channel_ratio: int,
+                 dropout: float):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim)
+        self.token_mlp = nn.Sequential(nn.Linear(tokens, tokens * token_ratio), nn.GELU(),
+                                       nn.Dropout(dropout), nn.Linear(tokens * token_ratio, tokens))
+        self.norm2 = nn.LayerNorm(dim)
+        self.channel_mlp = nn.Sequential(nn.Linear(dim, dim * channel_ratio), nn.GELU(),
+                                         nn.Dropout(dropout), nn.Linear(dim * channel_ratio, dim))
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.token_mlp(self.norm1(x).transpose(-1, -2)).transpose(-1, -2)
+        x = x + self.drop(y)
+        return x + self.drop(self.channel_mlp(self.norm2(x)))
+
+
+class AnchorOrientedDecoder(nn.Module):
+    """forward(m (B, N, K, d)) -> dict(loc (B,N,K,F,2), scale (B,N,K,F,2), logits (B,N,K),
+    anchors (B,N,K,A,2)); locations in the agent frame relative to its last observed position."""
+
+    def __init__(self, cfg: CoPADConfig):
+        super().__init__()
+        d, f, a = cfg.hidden_dim, cfg.future_steps, cfg.num_anchors
+        self.f, self.a, self.patch = f, a, cfg.decoder_patch
+        self.p = f // cfg.decoder_patch
+        self.register_buffer('interp', interpolation_matrix(cfg.anchor_steps, f),
+                             persistent=False)                               # (F, A)
+        self.anchor_head = mlp(d, d, a * 2) if a else None
+        self.token_in = nn.Linear(d, d)
+        self.patch_emb = nn.Parameter(torch.zeros(self.p, d))
+        self.prior_in = nn.Linear(self.patch * 2 + a * 2, d) if a else None
+        self.mixer = nn.ModuleList(
+            MixerBlock(self.p, d, cfg.mixer_token_ratio, cfg.mixer_channel_ratio, cfg.dropout)
+            for _ in range(cfg.num_mixer_layers))
+        self.norm = nn.LayerNorm(d)
+        self.head = nn.Linear(d, self.patch * 4)
+        self.prob = mlp(d, d, 1)
+
+    def forward(self, m: torch.Tensor) -> dict[str, torch.Tensor]:
+        b, n, k, d = m.shape
+        tokens = self.token_in(m)[..., None, :] + self.patch_emb                 # (B,N,K,P,d)
+        if self.a:
+            anchors = self.anchor_head(m).view(b, n, k, self.a, 2)               # (B,N,K,A,2)
+            prior = torch.einsum('fa,bnkac->bnkfc', self.interp, anchors)        # (B,N,K,F,2)
+            prior_tok = prior.reshape(b, n, k, self.p, self.patch * 2)
+            anc_tok = anchors.reshape(b, n, k, 1, self.a * 2).expand(-1, -1, -1, self.p, -1)
+            tokens = tokens + self.prior_in(torch.cat((prior_tok, anc_tok), -1) * POSITION_SCALE)
+        else:
+            anchors = m.new_zeros(b, n, k, 0, 2)
+            prior = m.new_zeros(b, n, k, self.f, 2)
+        for block in self.mixer:
+            tokens = block(tokens)
+        tokens = self.norm(tokens)
+        out = self.head(tokens).view(b, n, k, self.p, self.patch, 4)            # (B,N,K,P,patch,4)
+        out = out.reshape(b, n, k, self.f, 4)
+        loc = prior + out[..., :2]
+        scale = F.elu(out[..., 2:]) + 1.0 + 1e-3
+        logits = self.prob(tokens.mean(dim=-2)).squeeze(-1)                     # (B,N,K)
+        return {'loc': loc, 'scale': scale, 'logits': logits, 'anchors': anchors}

@@ -1,0 +1,165 @@
+"""Export a SUMO network as the dataset's HD map (``hdmap<N>.json`` contents).
+
+- One ``LANE`` per SUMO lane that vehicles or cyclists use: lanes of normal edges and the
+  junction-internal lanes (ids starting with ':'). Sidewalks, crossings and walking areas are not
+  lanes in the dataset and are skipped. ``lane_type`` is 'CITY_DRIVING', or 'BIKING' for lanes
+  that only bicycles may use.
+- Internal lanes have ``is_intersection`` True and ``turn_direction`` from their connection's
+  direction ('l'/'L' -> LEFT, 'r'/'R' -> RIGHT, 't' -> UTURN, otherwise NONE). A turn that SUMO
+  splits at an internal junction (a left turn waiting in the middle) gives a chain of two internal
+  lanes, both with the turn's direction.
+- ``successors`` follow SUMO's connections (through the ``via`` internal lane when there is one),
+  ``predecessors`` are their inverse. ``l_neighbor_id`` / ``r_neighbor_id`` are the lanes of the
+  same edge with index +1 / -1 (right-hand traffic: higher index = further left) and the same
+  lane type.
+- ``has_traffic_control`` is True for the lanes entering a traffic-light junction and for that
+  junction's internal lanes.
+- ``centerline`` is the lane shape moved by the junction's offset (rounded to mm).
+- ``CROSSWALK`` holds one rectangle per pedestrian crossing, ``STOPLINE`` one segment across the
+  end of each signal-controlled lane; points are "(x, y)" strings like the centerlines.
+
+Lane ids are numeric strings ``<map number><4-digit index>`` in the order of the sorted SUMO ids,
+so they are stable for a network and never clash between maps.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from copad_dataset.scene import HDMap, LaneSegmentData
+
+from .junctions import JunctionSpec
+
+_TURN = {'l': 'LEFT', 'L': 'LEFT', 'r': 'RIGHT', 'R': 'RIGHT', 't': 'UTURN'}
+
+
+@dataclass
+class MapExport:
+    """The HD map of one junction and how its lanes relate to SUMO's."""
+
+    hd_map: HDMap
+    lane_id: dict[str, str]          # SUMO lane id -> map lane id
+    #: Signal-controlled map lanes: SUMO lane id -> [(tls id, link index, direction char)].
+    controlled: dict[str, list[tuple[str, int, str]]]
+    lane_end: dict[str, tuple[np.ndarray, float]]   # SUMO lane id -> (end point (2,) [m], heading [rad])
+
+
+def turn_direction(sumo_dir: str) -> str:
+    """Dataset turn direction of a SUMO connection direction character."""
+    return _TURN.get(sumo_dir, 'NONE')
+
+
+def _pt(x: float, y: float) -> str:
+    return f'({x!r}, {y!r})'
+
+
+def _lane_type(permissions: set[str]) -> str | None:
+    """'BIKING', 'CITY_DRIVING' or None (not a map lane: pedestrians only)."""
+    if not permissions or permissions <= {'pedestrian'}:
+        return None
+    if permissions <= {'bicycle'}:
+        return 'BIKING'
+    return 'CITY_DRIVING'
+
+
+def _junction_of_internal(lane_id: str) -> str:
+    # ':C_12_0' -> 'C' (internal edge ':<junction>_<k>', lane suffix '_<index>')
+    return lane_id[1:].rsplit('_', 2)[0]
+
+
+def export_map(net_path: str | os.PathLike, spec: JunctionSpec) -> MapExport:
+    """Read the network with sumolib and build the :class:`HDMap` of ``spec`` (map id 'hdmap<N>')."""
+    import sumolib  # lazily: only map export needs it
+
+    net = sumolib.net.readNet(str(net_path), withInternal=True)
+    ox, oy = spec.offset
+    tls_nodes = {n.getID() for n in net.getNodes() if n.getType().startswith('traffic_light')}
+
+    lanes = {}
+    for edge in net.getEdges(withInternal=True):
+        if edge.getFunction() not in ('', 'internal'):
+            continue  # crossings and walking areas
+        for lane in edge.getLanes():
+            ltype = _lane_type(set(lane.getPermissions()))
+            if ltype is not None:
+                lanes[lane.getID()] = (lane, ltype)
+    order = sorted(lanes)
+    ids = {sid: f'{spec.map_number}{k:04d}' for k, sid in enumerate(order)}
+
+    succ: dict[str, list[str]] = {sid: [] for sid in order}
+    controlled: dict[str, list[tuple[str, int, str]]] = {}
+    turn: dict[str, str] = {}
+    for sid in order:
+        lane, _ = lanes[sid]
+        for c in lane.getOutgoing():
+            nxt = c.getViaLaneID() or c.getToLane().getID()
+            if nxt in ids and nxt not in succ[sid]:
+                succ[sid].append(nxt)
+            if sid.startswith(':'):
+                turn[sid] = c.getDirection()
+            if c.getTLSID() and c.getTLLinkIndex() >= 0 and not sid.startswith(':'):
+                controlled.setdefault(sid, []).append((c.getTLSID(), c.getTLLinkIndex(),
+                                                       c.getDirection()))
+    pred: dict[str, list[str]] = {sid: [] for sid in order}
+    for sid in order:
+        for nxt in succ[sid]:
+            pred[nxt].append(sid)
+
+    out_lanes: dict[str, LaneSegmentData] = {}
+    lane_end: dict[str, tuple[np.ndarray, float]] = {}
+    for sid in order:
+        lane, ltype = lanes[sid]
+        edge = lane.getEdge()
+        internal = sid.startswith(':')
+        shape = np.round(np.asarray(lane.getShape(), dtype=np.float64)[:, :2] + (ox, oy), 3)
+
+        def neighbour(index: int) -> str | None:
+            if 0 <= index < edge.getLaneNumber():
+                other = edge.getLane(index).getID()
+                if other in lanes and lanes[other][1] == ltype:
+                    return ids[other]
+            return None
+
+        traffic = sid in controlled or (internal and _junction_of_internal(sid) in tls_nodes)
+        out_lanes[ids[sid]] = LaneSegmentData(
+            lane_id=ids[sid],
+            centerline=shape,
+            is_intersection=internal,
+            turn_direction=turn_direction(turn.get(sid, 's')) if internal else 'NONE',
+            has_traffic_control=bool(traffic),
+            lane_type=ltype,
+            l_neighbor_id=neighbour(lane.getIndex() + 1),
+            r_neighbor_id=neighbour(lane.getIndex() - 1),
+            predecessors=[ids[p] for p in pred[sid]],
+            successors=[ids[s] for s in succ[sid]],
+        )
+        d = shape[-1] - shape[-2]
+        lane_end[sid] = (shape[-1], float(np.arctan2(d[1], d[0])))
+
+    stoplines = {}
+    for k, sid in enumerate(sorted(controlled)):
+        end, heading = lane_end[sid]
+        half = 0.5 * lanes[sid][0].getWidth()
+        n = np.array([-np.sin(heading), np.cos(heading)]) * half
+        a, b = np.round(end + n, 3), np.round(end - n, 3)
+        stoplines[f'{spec.map_number}9{k:03d}'] = {
+            'centerline': [_pt(*a.tolist()), _pt(*b.tolist())], 'lane_id': ids[sid]}
+
+    crosswalks = {}
+    crossings = sorted(e.getID() for e in net.getEdges(withInternal=True)
+                       if e.getFunction() == 'crossing')
+    for k, eid in enumerate(crossings):
+        lane = net.getEdge(eid).getLanes()[0]
+        shape = np.asarray(lane.getShape(), dtype=np.float64)[:, :2] + (ox, oy)
+        p, q = shape[0], shape[-1]
+        u = (q - p) / max(np.hypot(*(q - p)), 1e-9)
+        n = np.array([-u[1], u[0]]) * 0.5 * lane.getWidth()
+        poly = np.round(np.stack([p + n, q + n, q - n, p - n]), 3)
+        crosswalks[f'{spec.map_number}8{k:03d}'] = {
+            'polygon': [_pt(x, y) for x, y in poly.tolist()]}
+
+    hd = HDMap(map_id=f'hdmap{spec.map_number}', lanes=out_lanes, stoplines=stoplines,
+               crosswalks=crosswalks)
+    return MapExport(hd_map=hd, lane_id=ids, controlled=controlled, lane_end=lane_end)

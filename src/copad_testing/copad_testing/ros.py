@@ -1,0 +1,148 @@
+"""An rclpy node for tests: its own context on the isolated domain, spun in a background thread,
+with collectors that wait with timeouts and fail with messages that say what was seen."""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+
+#: Reliable, keep-all-ish: what a test wants to see every message.
+RELIABLE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST)
+#: Latched topics (/v2x/map): a late subscriber still gets the last message.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST)
+SENSOR_QOS = qos_profile_sensor_data
+
+
+class CollectTimeout(AssertionError):
+    """A collector did not see what it waited for in time (an AssertionError, so pytest shows it)."""
+
+
+@dataclass
+class Collected:
+    """One received message with its receive time (monotonic and wall clock, ns)."""
+
+    msg: object
+    received_ns: int
+    received_wall_ns: int
+
+
+@dataclass
+class TopicCollector:
+    """Stores every message of one topic; ``wait_for`` blocks with a timeout."""
+
+    topic: str
+    type_name: str
+    items: list[Collected] = field(default_factory=list)
+    _cond: threading.Condition = field(default_factory=threading.Condition)
+    subscription: object = None
+
+    def _on_msg(self, msg) -> None:
+        with self._cond:
+            self.items.append(Collected(msg, time.monotonic_ns(), time.time_ns()))
+            self._cond.notify_all()
+
+    @property
+    def messages(self) -> list:
+        with self._cond:
+            return [c.msg for c in self.items]
+
+    def clear(self) -> None:
+        with self._cond:
+            self.items.clear()
+
+    def wait_for(self, count: int = 1, timeout: float = 10.0, predicate=None,
+                 what: str | None = None) -> list:
+        """Wait until ``count`` messages (that satisfy ``predicate``, if given) have arrived.
+
+        Raises :class:`CollectTimeout` naming the topic, what was waited for and what came.
+        """
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                hits = [c.msg for c in self.items if predicate is None or predicate(c.msg)]
+                if len(hits) >= count:
+                    return hits
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cond.wait(timeout=min(left, 0.1))
+        pubs = self.subscription.handle and _count_publishers(self) if self.subscription else '?'
+        raise CollectTimeout(
+            f'timed out after {timeout:.1f} s waiting for {count} message(s) on {self.topic} '
+            f'[{self.type_name}]{" (" + what + ")" if what else ""}: got {len(hits)} matching of '
+            f'{len(self.items)} received; publishers on the topic: {pubs}')
+
+
+def _count_publishers(collector: TopicCollector):
+    try:
+        return collector._node.count_publishers(collector.topic)  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001
+        return '?'
+
+
+class RosTestNode:
+    """An rclpy context + node on ``domain_id``, spun by a background executor thread."""
+
+    def __init__(self, domain_id: int, name: str = 'copad_test_client'):
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=f'{name}-spin', daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - context shut down under us
+                if not self.context.ok():
+                    return
+                raise
+
+    def collect(self, topic: str, msg_type, qos: QoSProfile = RELIABLE_QOS) -> TopicCollector:
+        """Subscribe to ``topic`` and keep every message."""
+        c = TopicCollector(topic, f'{msg_type.__module__}.{msg_type.__name__}')
+        c._node = self.node  # type: ignore[attr-defined]
+        c.subscription = self.node.create_subscription(msg_type, topic, c._on_msg, qos)
+        return c
+
+    def publisher(self, topic: str, msg_type, qos: QoSProfile = RELIABLE_QOS):
+        return self.node.create_publisher(msg_type, topic, qos)
+
+    def wait_for_subscribers(self, publisher, count: int = 1, timeout: float = 10.0) -> None:
+        """Block until ``publisher`` has ``count`` matched subscriptions (discovery done)."""
+        deadline = time.monotonic() + timeout
+        while publisher.get_subscription_count() < count:
+            if time.monotonic() > deadline:
+                raise CollectTimeout(f'no subscriber on {publisher.topic_name} after {timeout:.1f} s '
+                                     f'(wanted {count}, have {publisher.get_subscription_count()})')
+            time.sleep(0.02)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        try:
+            self.executor.shutdown(timeout_sec=1)
+            self.node.destroy_node()
+        finally:
+            if self.context.ok():
+                rclpy.shutdown(context=self.context)
+
+    def __enter__(self) -> 'RosTestNode':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
