@@ -43,7 +43,7 @@ import numpy as np
 from copad_dataset.scene import STEP_S, AgentGrid, Scene, ViewTracks
 
 from .angles import align_mod_pi, heading_diff_mod_pi, unflip_grid
-from .association import class_compatible, gated_cost, heading_usable, solve
+from .association import class_compatible, gated_cost, heading_usable, solve, type_codes
 from .config import FusionConfig
 
 
@@ -63,28 +63,47 @@ def history_timestamps(scene: Scene, steps: int) -> np.ndarray:
     return scene.timestamps()[:steps]
 
 
-def _history_grid(view: ViewTracks | None, ts: np.ndarray) -> AgentGrid:
-    # to_grid ignores rows off the grid, so the future rows need no filtering here.
-    return (view if view is not None else ViewTracks()).to_grid(ts)
+def _slice(grid: AgentGrid, agents, steps: slice) -> AgentGrid:
+    """Sub-grid of some agents over some steps."""
+    return AgentGrid(timestamps=grid.timestamps[steps], track_id=grid.track_id[agents],
+                     obj_type=grid.obj_type[agents], sub_type=grid.sub_type[agents],
+                     tag=grid.tag[agents], position=grid.position[agents, steps],
+                     size=grid.size[agents, steps], heading=grid.heading[agents, steps],
+                     velocity=grid.velocity[agents, steps], valid=grid.valid[agents, steps])
 
 
 def _prepare(scene: Scene, cfg: FusionConfig):
-    ts = history_timestamps(scene, cfg.offline.history_steps)
-    gv = _history_grid(scene.vehicle, ts)
-    gi = _history_grid(scene.infrastructure, ts)
+    """History grids of both views (agents seen in the history only) and the vehicle future grid.
+
+    Rows off the 10 Hz grid (by > 1 ms) are ignored (ViewTracks.to_grid).
+    """
+    ts_all = scene.timestamps()
+    h = min(cfg.offline.history_steps, len(ts_all))
+    ts = ts_all[:h]
+    full_v = (scene.vehicle if scene.vehicle is not None else ViewTracks()).to_grid(ts_all)
+    seen_v = np.flatnonzero(full_v.valid[:, :h].any(axis=1))
+    gv = _slice(full_v, seen_v, slice(0, h))
+    fut = _slice(full_v, np.flatnonzero(full_v.valid[:, h:].any(axis=1)), slice(h, None))
+    # to_grid ignores rows past the last history step.
+    gi = (scene.infrastructure if scene.infrastructure is not None else ViewTracks()).to_grid(ts)
+    gi = _slice(gi, np.flatnonzero(gi.valid.any(axis=1)), slice(None))
     gi.heading = unflip_grid(gi.heading, gi.velocity, gi.valid, cfg.online.min_speed_for_unflip)
-    return ts, gv, gi
+    return ts, gv, gi, fut
 
 
-def _anchor_steps(gv: AgentGrid, gi: AgentGrid, mode: str) -> np.ndarray:
-    """(N, M, 2) anchor step indices per pair."""
+def _at_anchors(gv: AgentGrid, gi: AgentGrid, mode: str):
+    """Function (array_v (N, T, ...), array_i (M, T, ...)) -> values at each pair's two anchors,
+    broadcastable to (N, M, 2, ...)."""
     n, m, t = gv.num_agents, gi.num_agents, len(gv.timestamps)
     if mode == 'scene':
-        return np.broadcast_to(np.array([0, t - 1]), (n, m, 2))
+        anchors = np.array([0, t - 1])
+        return lambda av, ai: (av[:, None, anchors], ai[None, :, anchors])
     common = gv.valid[:, None, :] & gi.valid[None, :, :]          # (N, M, T)
-    first = np.argmax(common, axis=2)
-    last = t - 1 - np.argmax(common[:, :, ::-1], axis=2)
-    return np.stack([first, last], axis=2)
+    sa = np.stack([np.argmax(common, axis=2),
+                   t - 1 - np.argmax(common[:, :, ::-1], axis=2)], axis=2)   # (N, M, 2)
+    ii = np.arange(n)[:, None, None]
+    jj = np.arange(m)[None, :, None]
+    return lambda av, ai: (av[ii, sa], ai[jj, sa])
 
 
 def _match(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
@@ -92,23 +111,26 @@ def _match(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
     n, m = gv.num_agents, gi.num_agents
     if n == 0 or m == 0 or len(gv.timestamps) == 0:
         return solve(np.zeros((n, m)), np.zeros((n, m), bool)), np.zeros((n, m))
-    sa = _anchor_steps(gv, gi, cfg.offline.anchor_mode)           # (N, M, 2)
-    ii = np.arange(n)[:, None, None]
-    jj = np.arange(m)[None, :, None]
-    both = gv.valid[ii, sa] & gi.valid[jj, sa]                    # (N, M, 2)
-    dp = gv.position[ii, sa, :2] - gi.position[jj, sa, :2]        # (N, M, 2, 2)
-    eucl = np.hypot(dp[..., 0], dp[..., 1])                       # (N, M, 2)
+    at = _at_anchors(gv, gi, cfg.offline.anchor_mode)
+    vv, vi = at(gv.valid, gi.valid)
+    both = vv & vi                                                # (N, M, 2)
+    pv, pi = at(gv.position[..., :2], gi.position[..., :2])
+    dp = pv - pi                                                  # (N, M, 2, 2)
+    eucl = np.sqrt(dp[..., 0] ** 2 + dp[..., 1] ** 2)             # (N, M, 2) [m]
     mahal = None
-    if cfg.cost.metric == 'mahalanobis':
+    if cfg.cost.metric == 'mahalanobis':                          # no covariances in the data:
         s2 = cfg.noise.vehicle.position_std ** 2 + cfg.noise.roadside.position_std ** 2
-        mahal = eucl / np.sqrt(s2)
-    dh = heading_diff_mod_pi(gv.heading[ii, sa], gi.heading[jj, sa])
-    sv = np.hypot(*np.moveaxis(gv.velocity[ii, sa], -1, 0))
-    si = np.hypot(*np.moveaxis(gi.velocity[jj, sa], -1, 0))
-    use = heading_usable(gv.obj_type, gi.obj_type)[..., None]
+        mahal = eucl / np.sqrt(s2)                                # S = (s_v^2 + s_i^2) I
+    hv, hi = at(gv.heading, gi.heading)
+    dh = heading_diff_mod_pi(hv, hi)                              # (N, M, 2) [rad]
+    tv, ti = type_codes(gv.obj_type), type_codes(gi.obj_type)
+    use = heading_usable(tv, ti)[..., None]
     if cfg.gate.heading_min_speed > 0:
-        use = use & (sv >= cfg.gate.heading_min_speed) & (si >= cfg.gate.heading_min_speed)
-    compat = class_compatible(gv.obj_type, gi.obj_type)[..., None]
+        sv = np.linalg.norm(gv.velocity, axis=-1) >= cfg.gate.heading_min_speed
+        si = np.linalg.norm(gi.velocity, axis=-1) >= cfg.gate.heading_min_speed
+        fv, fi = at(sv, si)
+        use = use & fv & fi
+    compat = class_compatible(tv, ti)[..., None]
     cost_a, feas_a = gated_cost(eucl, compat, dh=dh, use_heading=use, mahal=mahal, config=cfg)
     n_both = both.sum(axis=2)
     feasible = (n_both > 0) & np.all(feas_a | ~both, axis=2)
@@ -120,7 +142,7 @@ def _match(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
 def fusion_matches(scene: Scene, config: FusionConfig | None = None) -> FusionMatches:
     """The vehicle/roadside pairs :func:`fuse_scene` fuses (ids as in the views)."""
     cfg = config or FusionConfig()
-    _, gv, gi = _prepare(scene, cfg)
+    _, gv, gi, _ = _prepare(scene, cfg)
     assoc, cost = _match(gv, gi, cfg)
     mv, mi = assoc.matches[:, 0], assoc.matches[:, 1]
     return FusionMatches(gv.track_id[mv], gi.track_id[mi], cost[mv, mi],
@@ -272,7 +294,7 @@ def roadside_output_ids(roadside_ids, vehicle_ids, prefix: str = 'inf-') -> np.n
 def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
     """Fused rows of one scene (history fused, vehicle future copied); see the module docstring."""
     cfg = config or FusionConfig()
-    ts, gv, gi = _prepare(scene, cfg)
+    ts, gv, gi, fut = _prepare(scene, cfg)
     assoc, _ = _match(gv, gi, cfg)
     iv, ii = assoc.matches[:, 0], assoc.matches[:, 1]
     origin = np.asarray(scene.origin, dtype=np.float64)[:2]
@@ -317,14 +339,10 @@ def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
                 road_side_id=gi.track_id[ui])
 
     # --- the vehicle-side future, unchanged (the prediction targets)
-    veh = scene.vehicle
-    if cfg.offline.include_future and veh is not None and len(veh) and len(ts):
-        r = np.flatnonzero(veh.timestamp > ts[-1] + 1e-3)
-        if len(r):
-            ids, first, k = np.unique(veh.track_id[r], return_index=True, return_inverse=True)
-            f = r[first]
-            out.add(len(ids), k, veh.timestamp[r], veh.position[r], veh.size[r], veh.heading[r],
-                    veh.velocity[r], track_id=ids, obj_type=veh.obj_type[f],
-                    sub_type=veh.sub_type[f], tag=veh.tag[f], from_side='veh', car_side_id=ids,
-                    road_side_id='')
+    if cfg.offline.include_future and fut.num_agents:
+        k, s = np.nonzero(fut.valid)
+        out.add(fut.num_agents, k, fut.timestamps[s], fut.position[k, s], fut.size[k, s],
+                fut.heading[k, s], fut.velocity[k, s], track_id=fut.track_id,
+                obj_type=fut.obj_type, sub_type=fut.sub_type, tag=fut.tag, from_side='veh',
+                car_side_id=fut.track_id, road_side_id='')
     return out.view()

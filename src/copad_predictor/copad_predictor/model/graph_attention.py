@@ -1,14 +1,18 @@
-"""Graph attention over index-based neighbourhoods (no torch_geometric).
+"""Graph attention over grouped, masked neighbourhoods (plain torch, no torch_geometric).
 
-Every centre token attends to at most ``k`` source tokens given by a flat index. Keys and values
-are HiVT-style linear functions of the neighbour's features and the edge attributes,
+Tokens are arranged in G independent groups (e.g. the N agents of one scene at one history step):
+centre tokens x (G, Q, d) attend to source tokens src (G, S, d_s) of the same group. A centre
+token's neighbourhood is either all S sources (``index=None``) or k of them given by a local
+``index`` (G, Q, k); ``mask`` (G, Q, k) removes the absent edges (radius, unobserved, padding).
+
+Keys and values are HiVT-style linear functions of the neighbour and the edge attributes,
 
     k_ij = W_k x_j + W_ke e_ij,      v_ij = W_v x_j + W_ve e_ij,
 
-computed in a factorised form: the node terms are projected once per source token and gathered,
-the edge terms never leave the small edge width (q_i W_ke . e_ij per head for the score, and
-W_ve (sum_j a_ij e_ij) for the message). This is exactly the linear form above but costs
-O(heads * edge_dim) per edge instead of O(dim^2).
+computed in a factorised form: node terms with one dense (Q x S) product per group and head
+(then gathered at ``index``), edge terms inside the small edge width (q_i W_ke . e_ij for the
+score, W_ve sum_j a_ij e_ij for the message). This is exactly the linear form above without ever
+materialising a (Q, k, d) tensor of per-edge keys.
 """
 from __future__ import annotations
 
@@ -23,8 +27,8 @@ from .layers import FeedForward, masked_softmax
 class GraphAttention(nn.Module):
     """One pre-norm graph attention layer + feed-forward, with residuals.
 
-    forward(x (M, d), src (S, d_src), index (M, k) long into S, mask (M, k) bool,
-            edge (M, k, d_e) or None) -> (M, d)
+    forward(x (G,Q,d), src (G,S,d_src) | None, mask (G,Q,k), edge (G,Q,k,d_e) | None,
+            index (G,Q,k) | None, src_kv (G,S,2,h,c) | None) -> (G,Q,d)
     """
 
     def __init__(self, dim: int, num_heads: int, edge_dim: int, dropout: float, ffn_ratio: int,
@@ -49,31 +53,38 @@ class GraphAttention(nn.Module):
         self.drop = nn.Dropout(dropout)
         self.ffn = FeedForward(dim, ffn_ratio, dropout)
 
-    def forward(self, x: torch.Tensor, src: torch.Tensor, index: torch.Tensor,
-                mask: torch.Tensor, edge: torch.Tensor | None = None,
-                src_kv: torch.Tensor | None = None) -> torch.Tensor:
-        m, k = index.shape
-        h, c = self.heads, self.head_dim
-        q = self.q(self.norm_q(x)).view(m, h, c)                               # (M, h, c)
-        if src_kv is None:
-            src_kv = self.project_src(src)                                       # (S, 2, h, c)
-        kv = src_kv[index]                                                       # (M, k, 2, h, c)
-        score = torch.einsum('mhc,mkhc->mhk', q, kv[:, :, 0])                    # (M, h, k)
-        if edge is not None and self.edge_dim:
-            q_e = torch.einsum('mhc,hce->mhe', q, self.k_edge)                   # (M, h, d_e)
-            score = score + torch.einsum('mhe,mke->mhk', q_e, edge)
-        attn = masked_softmax(score / math.sqrt(c), mask[:, None, :])            # (M, h, k)
-        attn = self.attn_drop(attn)
-        msg = torch.einsum('mhk,mkhc->mhc', attn, kv[:, :, 1])                   # (M, h, c)
-        if edge is not None and self.edge_dim:
-            agg_e = torch.einsum('mhk,mke->mhe', attn, edge)                     # (M, h, d_e)
-            msg = msg + torch.einsum('mhe,hce->mhc', agg_e, self.v_edge)
-        x = x + self.drop(self.out(msg.reshape(m, h * c)))
-        return self.ffn(x)
-
     def project_src(self, src: torch.Tensor) -> torch.Tensor:
-        """Node terms of keys and values for every source token: (S, 2, h, c)."""
-        return self.kv(self.norm_src(src)).view(src.shape[0], 2, self.heads, self.head_dim)
+        """Node terms of keys and values: (..., d_src) -> (..., 2, h, c)."""
+        return self.kv(self.norm_src(src)).unflatten(-1, (2, self.heads, self.head_dim))
+
+    def forward(self, x: torch.Tensor, src: torch.Tensor | None, mask: torch.Tensor,
+                edge: torch.Tensor | None = None, index: torch.Tensor | None = None,
+                src_kv: torch.Tensor | None = None) -> torch.Tensor:
+        g, q_len, d = x.shape
+        h, c = self.heads, self.head_dim
+        if src_kv is None:
+            src_kv = self.project_src(src)                                      # (G, S, 2, h, c)
+        keys, values = src_kv[:, :, 0], src_kv[:, :, 1]                         # (G, S, h, c)
+        s_len = keys.shape[1]
+        q = self.q(self.norm_q(x)).view(g, q_len, h, c)                         # (G, Q, h, c)
+        score = torch.einsum('gqhc,gshc->gqhs', q, keys)                         # (G, Q, h, S)
+        if index is not None:
+            gidx = index[:, :, None, :].expand(g, q_len, h, index.shape[-1])     # (G, Q, h, k)
+            score = score.gather(-1, gidx)
+        use_edge = edge is not None and self.edge_dim > 0
+        if use_edge:
+            q_e = torch.einsum('gqhc,hce->gqhe', q, self.k_edge)                # (G, Q, h, d_e)
+            score = score + torch.einsum('gqhe,gqke->gqhk', q_e, edge)
+        attn = masked_softmax(score / math.sqrt(c), mask[:, :, None, :])        # (G, Q, h, k)
+        attn = self.attn_drop(attn)
+        dense = attn if index is None else \
+            attn.new_zeros(g, q_len, h, s_len).scatter(-1, gidx, attn)          # (G, Q, h, S)
+        msg = torch.einsum('gqhs,gshc->gqhc', dense, values)                     # (G, Q, h, c)
+        if use_edge:
+            agg_e = torch.einsum('gqhk,gqke->gqhe', attn, edge)                 # (G, Q, h, d_e)
+            msg = msg + torch.einsum('gqhe,hce->gqhc', agg_e, self.v_edge)
+        x = x + self.drop(self.out(msg.reshape(g, q_len, d)))
+        return self.ffn(x)
 
 
 class EdgeEmbedding(nn.Module):
