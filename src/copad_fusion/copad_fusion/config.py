@@ -134,7 +134,10 @@ class PlausibilityConfig:
         default_factory=lambda: _lim(5., 10., 30., 10., 10., 0.5, 0.5, 1.0))
     #: Allowed jump between consecutive frames beyond max_speed * dt [m] (teleport check).
     teleport_margin: float = 3.0
-    #: Consecutive roadside frames further apart than this are not compared [s].
+    #: Allowed velocity change between consecutive frames beyond max_accel * dt [m/s]
+    #: (tracker velocities are noisy; without it, noise alone looks like 10-20 m/s^2 at 10 Hz).
+    velocity_margin: float = 3.0
+    #: Consecutive frames further apart than this are not compared [s].
     max_compare_dt: float = 1.0
     map_margin: float = 50.0           # [m] added around the lane-map bounding box
     check_roadside: bool = True        # speed/accel/teleport/map checks on roadside input

@@ -53,17 +53,17 @@ class CoPADConfig:
     agent_radius: float = 50.0       # [m] agent-agent edges per step
     lane_radius: float = 50.0        # [m] agent-lane edges per step
     max_agent_neighbors: int = 16    # nearest neighbours kept per agent and step (within radius)
-    max_lane_neighbors: int = 16     # nearest lane vectors kept per agent and step
+    max_lane_neighbors: int = 32     # lane vectors kept per agent (nearest to its history)
     pta_kp: int = 10                 # k_p of equations 4-5 (past window length, steps)
     num_pta_layers: int = 2          # stacked PTA layers (receptive field num_pta_layers * k_p)
-    num_global_layers: int = 2       # agent-agent graph attention at the last step
+    num_global_layers: int = 3       # agent-agent graph attention at the last step
     global_radius: float = 100.0     # [m]
     max_global_neighbors: int = 32
 
     # ------------------------------------------------------------------ modes and decoder
-    num_mode_layers: int = 2         # mode attention layers (used when mode_attention)
+    num_mode_layers: int = 3         # mode attention layers (used when mode_attention)
     decoder_patch: int = 5           # future steps per MLP-Mixer token (future_steps % patch == 0)
-    num_mixer_layers: int = 2
+    num_mixer_layers: int = 3
     mixer_token_ratio: int = 2       # token-mixing MLP expansion
     mixer_channel_ratio: int = 2     # channel-mixing MLP expansion
     ic_shared_encoder: bool = False  # ia/ic: one encoder for both views (False = one per view)

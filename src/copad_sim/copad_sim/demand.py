@@ -68,7 +68,7 @@ class DemandConfig:
 #: Normal demand: about 20-80 agents in the network during a 10 s scene.
 NORMAL_DEMAND = DemandConfig()
 #: Dense demand for benchmark scenes (64-128 agents).
-DENSE_DEMAND = NORMAL_DEMAND.scaled(2.1, 2.0)
+DENSE_DEMAND = NORMAL_DEMAND.scaled(1.8, 2.0)
 
 
 @dataclass(frozen=True)

@@ -80,7 +80,7 @@ JUNCTIONS: dict[str, JunctionSpec] = {
               Arm('W', 180.0, 3, 2, 1.0), Arm('S', 270.0, 3, 2, 0.8))),
     'tee': JunctionSpec(
         name='tee', map_number=102, offset=(420630.0, 4731520.0), ground_z=19.2,
-        arms=(Arm('E', 0.0, 2, 2, 1.0), Arm('W', 180.0, 2, 2, 1.0),
+        arms=(Arm('E', 0.0, 2, 2, 1.3), Arm('W', 180.0, 2, 2, 1.3),
               Arm('S', 270.0, 2, 1, 0.6))),
     'skewed': JunctionSpec(
         name='skewed', map_number=103, offset=(418910.0, 4729740.0), ground_z=17.8,

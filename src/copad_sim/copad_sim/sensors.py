@@ -14,7 +14,7 @@ Visibility
       blocked only where it passes through an occluder lower than the occluder's roof.
 Detection
     A visible agent is missed at random with a probability growing from ``p_miss_near`` at 0 m to
-    ``p_miss_far`` at full range (quadratically).
+    ``p_miss_far`` at full range (quadratically); the scored agents' futures can be exempted.
 Track ids
     Numeric strings from a per-view range (AV: 100000-499999, RSU: 500000-999999), so ids of the
     two views never coincide. An agent keeps its id across short gaps; after a gap longer than
@@ -33,6 +33,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .conventions import heading_velocity, wrap_angle
+
+
+#: Farther than a target's distance plus this, a box cannot block a ray to it [m]
+#: (half the diagonal of the longest box, a 12 m bus).
+OCCLUDER_REACH_M = 7.0
 
 
 @dataclass(frozen=True)
@@ -137,29 +142,34 @@ def rays_blocked(p0: np.ndarray, p1: np.ndarray, boxes: np.ndarray,
     Returns:
         (S, B) bool. A segment that merely touches a box edge is not blocked.
     """
-    p0 = np.asarray(p0, dtype=np.float64)[:, None, :]
-    p1 = np.asarray(p1, dtype=np.float64)[:, None, :]
+    p0 = np.asarray(p0, dtype=np.float64)
+    p1 = np.asarray(p1, dtype=np.float64)
     boxes = np.asarray(boxes, dtype=np.float64)
-    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
-    half = 0.5 * boxes[:, 3:5]                                     # (B, 2)
+    c, s = np.cos(boxes[:, 2])[None, :], np.sin(boxes[:, 2])[None, :]
+    bx, by = boxes[None, :, 0], boxes[None, :, 1]
+    hx, hy = 0.5 * boxes[None, :, 3], 0.5 * boxes[None, :, 4]
+    # Segment ends in each box's frame, (S, B) per component.
+    dx0, dy0 = p0[:, 0:1] - bx, p0[:, 1:2] - by
+    dx1, dy1 = p1[:, 0:1] - bx, p1[:, 1:2] - by
+    ax, ay = dx0 * c + dy0 * s, -dx0 * s + dy0 * c
+    ex, ey = dx1 * c + dy1 * s - ax, -dx1 * s + dy1 * c - ay
 
-    def local(p):  # into each box's frame: (S, B, 2)
-        d = p - boxes[None, :, :2]
-        return np.stack([d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c], axis=-1)
+    def slab(a, d, h):
+        """Entry and exit parameters of the segment through |coordinate| < h."""
+        with np.errstate(divide='ignore', invalid='ignore'):
+            t1, t2 = (-h - a) / d, (h - a) / d
+        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+        par = d == 0  # parallel to the slab: inside it for all t, or never
+        if par.any():
+            inside = np.abs(a) < h
+            lo = np.where(par, np.where(inside, -np.inf, np.inf), lo)
+            hi = np.where(par, np.where(inside, np.inf, -np.inf), hi)
+        return lo, hi
 
-    a, b = local(p0), local(p1)
-    d = b - a
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t1 = (-half - a) / d
-        t2 = (half - a) / d
-    lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
-    # Parallel to a slab: inside it for all t, or never.
-    par = d == 0
-    inside = np.abs(a) < half
-    lo = np.where(par, np.where(inside, -np.inf, np.inf), lo)
-    hi = np.where(par, np.where(inside, np.inf, -np.inf), hi)
-    t_in = np.maximum(np.maximum(lo[..., 0], lo[..., 1]), 0.0)
-    t_out = np.minimum(np.minimum(hi[..., 0], hi[..., 1]), 1.0)
+    lox, hix = slab(ax, ex, hx)
+    loy, hiy = slab(ay, ey, hy)
+    t_in = np.maximum(np.maximum(lox, loy), 0.0)
+    t_out = np.minimum(np.minimum(hix, hiy), 1.0)
     hit = t_in < t_out
     if box_top is not None:
         z0 = np.asarray(z0, dtype=np.float64)[:, None]
@@ -171,7 +181,8 @@ def rays_blocked(p0: np.ndarray, p1: np.ndarray, boxes: np.ndarray,
 
 
 def visible(sensor_xy: np.ndarray, centre: np.ndarray, heading: np.ndarray, size: np.ndarray,
-            occluder: np.ndarray, sensor_z: float | None = None) -> np.ndarray:
+            occluder: np.ndarray, sensor_z: float | None = None,
+            target: np.ndarray | None = None) -> np.ndarray:
     """Line-of-sight visibility of N agents at one time step.
 
     Args:
@@ -180,28 +191,33 @@ def visible(sensor_xy: np.ndarray, centre: np.ndarray, heading: np.ndarray, size
         occluder: (N,) bool, which agents can block rays (an agent never blocks its own rays).
         sensor_z: sensor height above ground [m] for 2.5-D occlusion (rays end at the targets'
             tops, occluders block up to their heights); None for pure 2-D.
+        target: (N,) bool, the agents to test (default all); the others come out False.
     Returns:
         (N,) bool: some ray to the centre or a corner is free.
     """
     n = len(centre)
-    if n == 0:
-        return np.zeros(0, bool)
-    ends = np.concatenate([centre[:, None, :], box_corners(centre, heading, size[:, 0], size[:, 1])],
-                          axis=1).reshape(-1, 2)                    # (5N, 2)
+    tgt = np.arange(n) if target is None else np.nonzero(target)[0]
+    out = np.zeros(n, bool)
+    if not len(tgt):
+        return out
     occ = np.nonzero(occluder)[0]
-    if len(occ) == 0:
-        return np.ones(n, bool)
+    if not len(occ):
+        out[tgt] = True
+        return out
+    ends = np.concatenate([centre[tgt, None, :],
+                           box_corners(centre[tgt], heading[tgt], size[tgt, 0], size[tgt, 1])],
+                          axis=1).reshape(-1, 2)                    # (5M, 2)
     boxes = np.column_stack([centre[occ], heading[occ], size[occ, 0], size[occ, 1]])
     start = np.broadcast_to(np.asarray(sensor_xy, dtype=np.float64), ends.shape)
     if sensor_z is None:
         hit = rays_blocked(start, ends, boxes)
     else:
-        zt = np.repeat(size[:, 2], 5)
+        zt = np.repeat(size[tgt, 2], 5)
         hit = rays_blocked(start, ends, boxes, np.full(len(ends), sensor_z), zt, size[occ, 2])
     # An agent's own box does not block its rays.
-    own = np.repeat(np.arange(n), 5)[:, None] == occ[None, :]
-    blocked = (hit & ~own).any(axis=1).reshape(n, 5)
-    return ~blocked.all(axis=1)
+    hit &= np.repeat(tgt, 5)[:, None] != occ[None, :]
+    out[tgt] = ~hit.any(axis=1).reshape(len(tgt), 5).all(axis=1)
+    return out
 
 
 def assign_ids(detected: np.ndarray, gap_steps: int, first_id: int) -> np.ndarray:
@@ -264,24 +280,43 @@ def _noisy(truth: Truth, detected: np.ndarray, ids: np.ndarray, dist: np.ndarray
     return obs
 
 
-def observe_vehicle(truth: Truth, av: int, cfg: VehicleSensorConfig,
-                    rng: np.random.Generator) -> Observation:
-    """The AV's view: agent ``av`` is the ego (always 'detected', with small localisation noise);
-    others as described in the module docstring."""
+def vehicle_visibility(truth: Truth, av: int, cfg: VehicleSensorConfig
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(distance to the AV (N, T) [m], in range and in line of sight (N, T) bool) of every agent
+    but the AV itself (False for it)."""
     n, t = truth.shape
     others = np.ones(n, bool)
     others[av] = False
     dist = np.linalg.norm(truth.xy - truth.xy[av][None], axis=-1)
     cand = truth.valid & others[:, None] & (dist <= cfg.range_m)
+    # Only boxes nearer than the farthest target (plus a box's reach) can block: skip the rest.
+    near = truth.valid & others[:, None] & (dist <= cfg.range_m + OCCLUDER_REACH_M)
     los = np.zeros((n, t), bool)
     for k in range(t):
-        present = truth.valid[:, k]
-        idx = np.nonzero(present)[0]
-        occl = others[idx]   # everyone but the AV occludes
-        vis = visible(truth.xy[av, k], truth.xy[idx, k], truth.heading[idx, k], truth.size[idx],
-                      occl)
-        los[idx, k] = vis
-    detected = cand & los & ~_miss(rng, dist, cfg.range_m, cfg.p_miss_near, cfg.p_miss_far)
+        idx = np.nonzero(near[:, k])[0]
+        # Everyone but the AV occludes; the sensor sits at the AV's centre.
+        los[idx, k] = visible(truth.xy[av, k], truth.xy[idx, k], truth.heading[idx, k],
+                              truth.size[idx], np.ones(len(idx), bool), target=cand[idx, k])
+    return dist, cand & los
+
+
+def observe_vehicle(truth: Truth, av: int, cfg: VehicleSensorConfig, rng: np.random.Generator,
+                    seen: tuple[np.ndarray, np.ndarray] | None = None,
+                    no_miss: np.ndarray | None = None) -> Observation:
+    """The AV's view: agent ``av`` is the ego (always 'detected', with small localisation noise);
+    others as described in the module docstring.
+
+    Args:
+        seen: the result of :func:`vehicle_visibility`, when already computed.
+        no_miss: (N, T) bool, cells exempt from random missed detections (the dataset guarantees
+            its scored agents a complete future; visibility still applies).
+    """
+    n, t = truth.shape
+    dist, vis = seen if seen is not None else vehicle_visibility(truth, av, cfg)
+    miss = _miss(rng, dist, cfg.range_m, cfg.p_miss_near, cfg.p_miss_far)
+    if no_miss is not None:
+        miss &= ~no_miss
+    detected = vis & ~miss
     detected[av] = truth.valid[av]
     first = cfg.id_base + int(rng.integers(0, cfg.id_span // 2))
     ids = assign_ids(detected, cfg.id_gap_steps, first)
@@ -303,11 +338,12 @@ def observe_roadside(truth: Truth, pole_xy: np.ndarray, cfg: RoadsideSensorConfi
     dist = np.linalg.norm(truth.xy - np.asarray(pole_xy)[None, None], axis=-1)
     cand = truth.valid & (dist <= cfg.range_m)
     tall = truth.size[:, 2] > cfg.occluder_min_height_m
+    near = truth.valid & (dist <= cfg.range_m + OCCLUDER_REACH_M)
     los = np.zeros((n, t), bool)
     for k in range(t):
-        idx = np.nonzero(truth.valid[:, k])[0]
+        idx = np.nonzero(near[:, k])[0]
         los[idx, k] = visible(pole_xy, truth.xy[idx, k], truth.heading[idx, k], truth.size[idx],
-                              tall[idx], sensor_z=cfg.pole_height_m)
+                              tall[idx], sensor_z=cfg.pole_height_m, target=cand[idx, k])
     detected = cand & los & ~_miss(rng, dist, cfg.range_m, cfg.p_miss_near, cfg.p_miss_far)
     first = cfg.id_base + int(rng.integers(0, cfg.id_span // 2))
     ids = assign_ids(detected, cfg.id_gap_steps, first)

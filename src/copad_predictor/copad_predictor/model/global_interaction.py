@@ -15,7 +15,8 @@ from .graph_attention import EdgeEmbedding, GraphAttention
 
 
 def pose_edges(frame_pos, cos, sin, agent_mask, radius: float, k: int):
-    """Neighbourhoods among agents: flat index (B*N, k') into (B, N), mask, attributes (.., 4)."""
+    """Neighbourhoods among agents (groups = scenes): index (B, N, k) or None (all), mask
+    (B, N, k), attributes (B, N, k, 4)."""
     b, n, _ = frame_pos.shape
     diff = frame_pos[:, None, :, :] - frame_pos[:, :, None, :]                 # (B,N_i,N_j,2)
     dist = diff.norm(dim=-1)
@@ -29,8 +30,7 @@ def pose_edges(frame_pos, cos, sin, agent_mask, radius: float, k: int):
     sj = torch.gather(sin[:, None, :].expand(b, n, n), 2, idx)
     attr = torch.cat((to_local(rel, ci, si),
                       torch.stack((cj * ci + sj * si, sj * ci - cj * si), dim=-1)), -1)
-    flat = idx + (torch.arange(b, device=frame_pos.device) * n).view(b, 1, 1)
-    return flat.reshape(-1, kk), mask.reshape(-1, kk), attr.reshape(-1, kk, 4)
+    return (None if kk == n else idx), mask, attr
 
 
 class GlobalInteraction(nn.Module):
@@ -51,7 +51,7 @@ class GlobalInteraction(nn.Module):
         idx, mask, attr = pose_edges(frame_pos, cos, sin, agent_mask, self.cfg.global_radius,
                                      self.cfg.max_global_neighbors)
         e = self.edge(attr)
-        x = h.reshape(b * n, d)
+        x = h
         for layer in self.layers:
-            x = layer(x, x, idx, mask, e)
-        return x.view(b, n, d)
+            x = layer(x, x, mask, e, idx)
+        return x

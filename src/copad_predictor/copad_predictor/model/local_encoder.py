@@ -97,10 +97,10 @@ class LocalEncoder(nn.Module):
         return torch.cat((disp, rel, dvalid[..., None].to(pos.dtype)), dim=-1)
 
     def agent_edges(self, pos_t, valid_t, cos, sin):
-        """Per-step agent-agent neighbourhoods.
+        """Per-step agent-agent neighbourhoods, groups = (scene, step).
 
-        pos_t (B,T,N,2), valid_t (B,T,N) -> flat index (B*T*N, k) into the (B,T,N) tokens,
-        mask (B*T*N, k), edge attributes (B*T*N, k, 4).
+        pos_t (B,T,N,2), valid_t (B,T,N) -> index (B*T, N, k) local to the group (None when all
+        N agents are candidates), mask (B*T, N, k), edge attributes (B*T, N, k, 4).
         """
         b, t, n, _ = pos_t.shape
         diff = pos_t[:, :, None, :, :] - pos_t[:, :, :, None, :]               # (B,T,N_i,N_j,2)
@@ -116,25 +116,37 @@ class LocalEncoder(nn.Module):
         sj = torch.gather(sin[:, None, None, :].expand(b, t, n, n), 3, idx)
         attr = torch.cat((to_local(rel, ci, si),
                           torch.stack((cj * ci + sj * si, sj * ci - cj * si), dim=-1)), -1)
-        base = (torch.arange(b * t, device=pos_t.device) * n).view(b, t, 1, 1)
-        return ((idx + base).reshape(-1, k), mask.reshape(-1, k), attr.reshape(-1, k, 4))
+        index = None if k == n else idx.reshape(b * t, n, k)
+        return index, mask.reshape(b * t, n, k), attr.reshape(b * t, n, k, 4)
 
-    def lane_edges(self, pos_t, valid_t, cos, sin, lane_pos, lane_vec, lane_attr, lane_mask):
-        """Per-step agent-lane neighbourhoods: flat index (B*T*N, k) into (B, L) lanes, mask,
-        edge attributes (B*T*N, k, LANE_EDGE_IN)."""
-        b, t, n, _ = pos_t.shape
+    def lane_edges(self, pos, valid, cos, sin, lane_pos, lane_vec, lane_attr, lane_mask):
+        """Agent-lane neighbourhoods, groups = agents, queries = history steps.
+
+        Each agent keeps the ``max_lane_neighbors`` lane vectors closest to its observed
+        history (within ``lane_radius``); at step t an edge exists when the agent is observed and
+        the lane lies within ``lane_radius`` of its position at t.
+        pos (B,N,T,2), valid (B,N,T) -> lane index (B, N, k) into the scene's lanes, mask
+        (B*N, T, k), edge attributes (B*N, T, k, LANE_EDGE_IN).
+        """
+        b, n, t, _ = pos.shape
         lanes = lane_pos.shape[1]
-        dist = torch.cdist(pos_t.reshape(b, t * n, 2), lane_pos).view(b, t, n, lanes)
-        cand = valid_t[..., None] & lane_mask[:, None, None, :] & (dist <= self.cfg.lane_radius)
-        idx, mask = knn(dist, cand, self.cfg.max_lane_neighbors)               # (B,T,N,k)
+        r = self.cfg.lane_radius
+        dist = torch.cdist(pos.reshape(b, n * t, 2), lane_pos).view(b, n, t, lanes)
+        dist = dist.masked_fill(~(valid[..., None] & lane_mask[:, None, None, :]), float('inf'))
+        near = dist.amin(dim=2)                                                # (B,N,L)
+        idx, sel = knn(near, near <= r, self.cfg.max_lane_neighbors)           # (B,N,k)
         k = idx.shape[-1]
-        flat = idx + (torch.arange(b, device=pos_t.device) * lanes).view(b, 1, 1, 1)
-        rel = lane_pos.reshape(-1, 2)[flat] - pos_t[:, :, :, None, :]          # (B,T,N,k,2)
+        step_dist = torch.gather(dist, 3, idx[:, :, None, :].expand(b, n, t, k))
+        mask = sel[:, :, None, :] & (step_dist <= r)                           # (B,N,T,k)
+        flat = idx + (torch.arange(b, device=pos.device) * lanes).view(b, 1, 1)
+        lp = lane_pos.reshape(-1, 2)[flat]                                     # (B,N,k,2)
         vec = lane_vec.reshape(-1, 2)[flat]
-        attr = lane_attr.reshape(-1, lane_attr.shape[-1])[flat]
-        ci, si = cos[:, None, :, None], sin[:, None, :, None]
-        edge = lane_edge_attributes(rel, vec, attr, ci, si)
-        return flat.reshape(-1, k), mask.reshape(-1, k), edge.reshape(-1, k, LANE_EDGE_IN)
+        attr = lane_attr.reshape(-1, lane_attr.shape[-1])[flat]                # (B,N,k,4)
+        c, s = cos[:, :, None, None], sin[:, :, None, None]                    # (B,N,1,1)
+        rel = lp[:, :, None] - pos[:, :, :, None]                              # (B,N,T,k,2)
+        edge = lane_edge_attributes(rel, vec[:, :, None].expand(b, n, t, k, 2),
+                                    attr[:, :, None].expand(b, n, t, k, attr.shape[-1]), c, s)
+        return flat, mask.reshape(b * n, t, k), edge.reshape(b * n, t, k, LANE_EDGE_IN)
 
     # ------------------------------------------------------------------------------ forward
     def forward(self, pos, valid, frame_pos, cos, sin, agent_type, agent_mask,
@@ -144,20 +156,22 @@ class LocalEncoder(nn.Module):
         valid = valid & agent_mask[:, :, None]
         x = self.input(self.step_inputs(pos, valid, frame_pos, cos, sin))       # (B,N,T,d)
         x = x + self.type_emb(agent_type)[:, :, None] + self.step_emb[:t]
-        # ---- per-step graphs, tokens ordered (B, T, N)
+        # ---- per-step graphs: agent-agent in groups (B*T, N), agent-lane in groups (B*N, T)
         pos_t, valid_t = pos.transpose(1, 2), valid.transpose(1, 2)             # (B,T,N,.)
-        x = x.transpose(1, 2).reshape(b * t * n, d)
         aa_idx, aa_mask, aa_attr = self.agent_edges(pos_t, valid_t, cos, sin)
-        al_idx, al_mask, al_attr = self.lane_edges(pos_t, valid_t, cos, sin, lane_pos,
-                                                   lane_vec, lane_attr, lane_mask)
-        aa_e = self.aa_edge(aa_attr)                                            # (BTN, k, e)
-        al_e = self.al_edge(al_attr)
+        lane_idx, al_mask, al_attr = self.lane_edges(pos, valid, cos, sin, lane_pos, lane_vec,
+                                                     lane_attr, lane_mask)
+        aa_e = self.aa_edge(aa_attr)                                            # (BT, N, k, e)
+        al_e = self.al_edge(al_attr)                                            # (BN, T, k, e)
         lane_x = self.lane_nodes(lane_vec, lane_attr)                           # (B*L, d)
+        x = x.reshape(b * n, t, d)
         for aa, al in zip(self.aa_layers, self.al_layers):
-            x = aa(x, x, aa_idx, aa_mask, aa_e)
-            x = al(x, lane_x, al_idx, al_mask, al_e)
-        # ---- PTA over time, tokens ordered (B*N, T)
-        x = x.view(b, t, n, d).transpose(1, 2).reshape(b * n, t, d)
+            x = x.view(b, n, t, d).transpose(1, 2).reshape(b * t, n, d)
+            x = aa(x, x, aa_mask, aa_e, aa_idx)
+            x = x.view(b, t, n, d).transpose(1, 2).reshape(b * n, t, d)
+            lane_kv = al.project_src(lane_x)[lane_idx].flatten(0, 1)            # (BN, k, 2, h, c)
+            x = al(x, None, al_mask, al_e, src_kv=lane_kv)
+        # ---- PTA over time, groups (B*N, T)
         v = valid.reshape(b * n, t)
         for layer in self.pta_layers:
             x = layer(x, v)

@@ -42,14 +42,11 @@ class ModeAttention(nn.Module):
 
     def forward(self, m: torch.Tensor) -> torch.Tensor:
         b, n, k, d = m.shape
-        dev = m.device
-        # Adjacency A: token (b, n, k) <- (b, n, k') for every k'.
-        idx = (torch.arange(b * n, device=dev) * k)[:, None, None] + torch.arange(k, device=dev)
-        idx = idx.expand(b * n, k, k).reshape(-1, k)                             # (BNK, K)
-        mask = torch.ones_like(idx, dtype=torch.bool)
-        pair = torch.arange(k * k, device=dev).view(k, k)
-        e = self.pair(pair).expand(b * n, k, k, -1).reshape(b * n * k, k, -1)    # (BNK, K, e)
-        x = m.reshape(b * n * k, d)
+        # Adjacency A: every mode of an agent sees every mode of the same agent (groups = agents).
+        mask = m.new_ones(b * n, k, k, dtype=torch.bool)
+        pair = torch.arange(k * k, device=m.device).view(k, k)
+        e = self.pair(pair).expand(b * n, k, k, -1)                              # (BN, K, K, e)
+        x = m.reshape(b * n, k, d)
         for layer in self.layers:
-            x = layer(x, x, idx, mask, e)
+            x = layer(x, x, mask, e)
         return x.view(b, n, k, d)

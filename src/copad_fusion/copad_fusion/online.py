@@ -1,0 +1,362 @@
+"""Streaming vehicle/roadside fusion without ROS (the core the copad_fusion node wraps).
+
+``OnlineFusion.update_roadside(stamp, tracks)`` stores the latest roadside frame;
+``OnlineFusion.update_vehicle(stamp, tracks)`` runs once per vehicle frame and returns a
+:class:`FusedFrame`. Per vehicle frame:
+
+1. Input sanitising (:mod:`validation`); a stamp older than the previous one by more than
+   ``online.backward_tolerance`` resets the state (bag loop, clock jump). Ids are never reused
+   within one ``OnlineFusion`` (the counter survives resets).
+2. Latency compensation: the latest roadside states are propagated to the vehicle stamp with the
+   CV model (p += v * age, P <- F P F^T + Q(age)); a roadside frame older than
+   ``online.max_roadside_age`` is not used.
+3. Association with hysteresis: a vehicle/roadside pair bound in the previous frame stays bound
+   while its cost is inside the gates scaled by ``online.keep_gate_factor``; the remaining tracks
+   are matched by the Hungarian algorithm under the plain gates (:mod:`association`).
+4. Identities: every output track (pair, vehicle-only, roadside-only) carries a uint64 fused id.
+   A previous fused track is inherited by the output track that contains its vehicle-side track,
+   else by the one that contains its roadside track; an output track claiming several previous
+   ones keeps the oldest id (the others end). Tracks claiming none are born with a new id.
+5. Fused state: a pair runs a CV Kalman filter (:mod:`kalman`, Joseph form) updated with the
+   vehicle measurement and the propagated roadside measurement (their covariances, or the
+   configured per-source noise when a covariance is all zeros). Vehicle-only and roadside-only
+   tracks are passed through unchanged (roadside: propagated, heading un-flipped).
+
+Degraded mode: ``roadside_silent`` when no roadside frame is within ``roadside_silent_after`` of
+the vehicle stamp; ``vehicle_silent`` on frames from :meth:`OnlineFusion.tick` when no vehicle
+frame came for ``vehicle_silent_after`` (those frames carry the roadside tracks alone).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .angles import align_mod_pi, heading_diff_mod_pi, unflip_headings
+from .association import cost_matrix, gated_cost, solve
+from .config import FusionConfig
+from .kalman import H_POSITION_VELOCITY, predict_cv, update, update_masked
+from .tracks import SOURCE_FUSED, SOURCE_ROADSIDE, SOURCE_VEHICLE, TYPE_PEDESTRIAN, TrackBatch
+from .validation import ValidationReport, map_bounds, sanitize
+
+@dataclass
+class FusedFrame:
+    """Output of one fusion step (K tracks)."""
+
+    stamp: float                                  # [s] the vehicle frame's stamp
+    tracks: TrackBatch                            # ids = fused ids; covariance = state covariance
+    source: np.ndarray                            # (K,) uint8 SOURCE_FUSED / _VEHICLE / _ROADSIDE
+    vehicle_id: np.ndarray                        # (K,) uint64, valid where has_vehicle
+    has_vehicle: np.ndarray                       # (K,) bool
+    roadside_id: np.ndarray                       # (K,) uint64, valid where has_roadside
+    has_roadside: np.ndarray                      # (K,) bool
+    roadside_age: float = float('nan')            # [s] vehicle stamp - roadside stamp used
+    roadside_used: bool = False                   # a roadside frame within max age was fused
+    roadside_silent: bool = False
+    vehicle_silent: bool = False
+    reset: bool = False                           # the state was reset before this frame
+    births: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
+    deaths: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
+    n_kept: int = 0                               # bindings kept by hysteresis
+    n_new_pairs: int = 0                          # pairs made by the assignment this frame
+    n_truncated: int = 0                          # output tracks beyond caps.max_fused_tracks
+    vehicle_report: ValidationReport | None = None
+    roadside_report: ValidationReport | None = None
+
+    def __len__(self) -> int:
+        return len(self.tracks)
+
+    def provenance(self, k: int) -> tuple[list[int], list[int]]:
+        """(vehicle_track_ids, roadside_track_ids) lists of output track k, as in copad_msgs."""
+        return ([int(self.vehicle_id[k])] if self.has_vehicle[k] else [],
+                [int(self.roadside_id[k])] if self.has_roadside[k] else [])
+
+
+class _Index:
+    """Position lookup of uint64 keys in an id array (ids unique)."""
+
+    def __init__(self, ids):
+        self.order = np.argsort(ids, kind='stable')
+        self.sorted = ids[self.order]
+
+    def find(self, keys) -> np.ndarray:
+        if len(self.sorted) == 0 or len(keys) == 0:
+            return np.full(len(keys), -1, np.int64)
+        pos = np.minimum(np.searchsorted(self.sorted, keys), len(self.sorted) - 1)
+        return np.where(self.sorted[pos] == keys, self.order[pos], -1)
+
+
+def _filled_covariance(batch: TrackBatch, noise) -> np.ndarray:
+    """Track covariances (M, 4, 4), all-zero ones replaced by the source's configured noise."""
+    cov = batch.covariance
+    unknown = ~cov.reshape(len(cov), 16).any(axis=1)
+    if not unknown.any():
+        return cov
+    d = np.diag([noise.position_std ** 2] * 2 + [noise.velocity_std ** 2] * 2)
+    return np.where(unknown[:, None, None], d, cov)
+
+
+class OnlineFusion:
+    """Streaming fusion; see the module docstring. Not thread-safe (one caller at a time)."""
+
+    def __init__(self, config: FusionConfig | None = None, *, hd_map=None, bounds=None):
+        self.config = config or FusionConfig()
+        self.bounds = bounds if bounds is not None else \
+            map_bounds(hd_map, self.config.plausibility.map_margin)
+        self._next_id = 1
+        self.last_cost = None              # (cost, feasible) of the last assignment (benchmarks)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget all tracks and stamps (fused ids are not reused afterwards)."""
+        self._veh_stamp = None
+        self._veh_prev = None
+        self._road = None                  # cleaned, un-flipped latest roadside frame
+        self._road_stamp = None
+        self._pending_reset = False
+        self._fid = np.zeros(0, np.uint64)
+        self._vid = np.zeros(0, np.uint64)
+        self._hv = np.zeros(0, bool)
+        self._rid = np.zeros(0, np.uint64)
+        self._hr = np.zeros(0, bool)
+        self._x = np.zeros((0, 4))
+        self._P = np.zeros((0, 4, 4))
+        self._t = np.zeros(0)
+
+    @property
+    def num_tracks(self) -> int:
+        return len(self._fid)
+
+    def status(self, stamp: float) -> dict:
+        """Degraded-mode flags at ``stamp`` (no state change)."""
+        o = self.config.online
+        road_age = float('nan') if self._road_stamp is None else float(stamp - self._road_stamp)
+        veh_age = float('nan') if self._veh_stamp is None else float(stamp - self._veh_stamp)
+        return {'roadside_silent': not (abs(road_age) <= o.roadside_silent_after),
+                'vehicle_silent': not (abs(veh_age) <= o.vehicle_silent_after),
+                'roadside_age': road_age, 'vehicle_age': veh_age,
+                'num_tracks': self.num_tracks}
+
+    # ------------------------------------------------------------------ inputs
+    def update_roadside(self, stamp: float, tracks: TrackBatch) -> ValidationReport:
+        """Store the latest roadside frame (sanitised, headings un-flipped)."""
+        cfg = self.config
+        stamp = float(stamp)
+        if self._road_stamp is not None and stamp < self._road_stamp - cfg.online.backward_tolerance:
+            self._road, self._road_stamp = None, None
+            self._pending_reset = True
+        prev = self._road
+        if cfg.online.validate_inputs:
+            clean, rep = sanitize(tracks, source='roadside', config=cfg, stamp=stamp,
+                                  previous=prev, previous_stamp=self._road_stamp,
+                                  bounds=self.bounds)
+        else:
+            clean, rep = tracks, ValidationReport('roadside', len(tracks), len(tracks))
+        if len(clean):
+            clean = clean.take(slice(None))       # own copy (heading is rewritten below)
+            head = unflip_headings(clean.heading, clean.velocity, cfg.online.min_speed_for_unflip)
+            if prev is not None and len(prev):       # slow tracks: continuity with the last frame
+                j = _Index(prev.ids).find(clean.ids)
+                slow = (np.hypot(clean.velocity[:, 0], clean.velocity[:, 1])
+                        < cfg.online.min_speed_for_unflip) & (j >= 0)
+                head[slow] = align_mod_pi(head[slow], prev.heading[j[slow]])
+            clean.heading = head
+        self._road, self._road_stamp = clean, stamp
+        return rep
+
+    def update_vehicle(self, stamp: float, tracks: TrackBatch) -> FusedFrame:
+        """Fuse one vehicle frame with the latest roadside states; see the module docstring."""
+        cfg = self.config
+        stamp = float(stamp)
+        reset = self._pending_reset
+        if self._veh_stamp is not None and stamp < self._veh_stamp - cfg.online.backward_tolerance:
+            road, road_stamp = self._road, self._road_stamp
+            self.reset()
+            # Keep a roadside frame that is itself consistent with the new (earlier) time.
+            if road_stamp is not None and abs(stamp - road_stamp) <= cfg.online.max_roadside_age:
+                self._road, self._road_stamp = road, road_stamp
+            reset = True
+        self._pending_reset = False
+        if cfg.online.validate_inputs:
+            veh, vrep = sanitize(tracks, source='vehicle', config=cfg, stamp=stamp,
+                                 previous=self._veh_prev, previous_stamp=self._veh_stamp,
+                                 bounds=self.bounds)
+        else:
+            veh, vrep = tracks, ValidationReport('vehicle', len(tracks), len(tracks))
+        self._veh_prev, self._veh_stamp = veh, stamp
+        frame = self._fuse(stamp, veh)
+        frame.reset, frame.vehicle_report = reset, vrep
+        return frame
+
+    def tick(self, stamp: float) -> FusedFrame | None:
+        """Roadside-only output when the vehicle side is silent (else None); the node may call it
+        on a timer. Vehicle tracks are not carried over (they end)."""
+        if not self.status(stamp)['vehicle_silent'] or self._road is None:
+            return None
+        frame = self._fuse(float(stamp), TrackBatch())
+        frame.vehicle_silent = True
+        return frame
+
+    # ------------------------------------------------------------------ core
+    def _roadside_at(self, stamp: float):
+        """Latest roadside frame propagated to ``stamp`` -> (batch, covariance (M, 4, 4), age)."""
+        cfg = self.config
+        if self._road is None:
+            return TrackBatch(), np.zeros((0, 4, 4)), float('nan'), False
+        age = stamp - self._road_stamp
+        if abs(age) > cfg.online.max_roadside_age or len(self._road) == 0:
+            return TrackBatch(), np.zeros((0, 4, 4)), age, False
+        r = self._road
+        cov = _filled_covariance(r, cfg.noise.roadside)
+        x = np.concatenate([r.position[:, :2], r.velocity], axis=1)
+        x, cov = predict_cv(x, cov, np.full(len(r), age), cfg.noise.process_accel_std)
+        pos = r.position.copy()
+        pos[:, :2] = x[:, :2]
+        prop = TrackBatch(ids=r.ids, obj_type=r.obj_type, sub_type=r.sub_type, position=pos,
+                          heading=r.heading, velocity=r.velocity, size=r.size, covariance=cov,
+                          tag=np.zeros(len(r), np.uint8), agent_index=np.zeros(len(r), np.uint8))
+        return prop, cov, age, True
+
+    def _fuse(self, stamp: float, veh: TrackBatch) -> FusedFrame:
+        cfg = self.config
+        road, cov_r, age, used = self._roadside_at(stamp)
+        nv, nr = len(veh), len(road)
+        cov_v = _filled_covariance(veh, cfg.noise.vehicle) if nv else np.zeros((0, 4, 4))
+        vindex, rindex = _Index(veh.ids), _Index(road.ids)
+        speed_v = np.hypot(veh.velocity[:, 0], veh.velocity[:, 1])
+        speed_r = np.hypot(road.velocity[:, 0], road.velocity[:, 1])
+
+        # --- 1. keep previous bindings inside the looser gate (hysteresis)
+        bound = np.flatnonzero(self._hv & self._hr)
+        bv = vindex.find(self._vid[bound])
+        br = rindex.find(self._rid[bound])
+        ok = (bv >= 0) & (br >= 0)
+        bv, br = bv[ok], br[ok]
+        if len(bv):
+            keep = self._pair_feasible(veh, road, cov_v, cov_r, speed_v, speed_r, bv, br,
+                                       cfg.online.keep_gate_factor)
+            bv, br = bv[keep], br[keep]
+        n_kept = len(bv)
+
+        # --- 2. Hungarian for the rest
+        free_v = np.ones(nv, bool)
+        free_v[bv] = False
+        free_r = np.ones(nr, bool)
+        free_r[br] = False
+        fv, fr = np.flatnonzero(free_v), np.flatnonzero(free_r)
+        use_m = cfg.cost.metric == 'mahalanobis'
+        cost, feas = cost_matrix(
+            veh.position[fv], road.position[fr], veh.obj_type[fv], road.obj_type[fr],
+            heading_a=veh.heading[fv], heading_b=road.heading[fr], speed_a=speed_v[fv],
+            speed_b=speed_r[fr], cov_a=cov_v[fv, :2, :2] if use_m else None,
+            cov_b=cov_r[fr, :2, :2] if use_m else None, config=cfg)
+        self.last_cost = (cost, feas)
+        assoc = solve(cost, feas)
+        pv = np.concatenate([bv, fv[assoc.matches[:, 0]]]).astype(np.int64)
+        pr = np.concatenate([br, fr[assoc.matches[:, 1]]]).astype(np.int64)
+        vo = fv[assoc.unmatched_a]
+        ro = fr[assoc.unmatched_b]
+        n_p = len(pv)
+
+        # --- 3. output entities and identities
+        k = n_p + len(vo) + len(ro)
+        ent_of_v = np.full(nv, -1, np.int64)
+        ent_of_v[pv] = np.arange(n_p)
+        ent_of_v[vo] = n_p + np.arange(len(vo))
+        ent_of_r = np.full(nr, -1, np.int64)
+        ent_of_r[pr] = np.arange(n_p)
+        ent_of_r[ro] = n_p + len(vo) + np.arange(len(ro))
+        e_v = np.where(self._hv, vindex.find(self._vid), -1)
+        e_r = np.where(self._hr, rindex.find(self._rid), -1)
+        heir = np.where(e_v >= 0, ent_of_v[e_v], np.where(e_r >= 0, ent_of_r[e_r], -1))
+        cand = np.flatnonzero(heir >= 0)
+        cand = cand[np.argsort(self._fid[cand], kind='stable')]           # oldest id first
+        heirs, first = np.unique(heir[cand], return_index=True)
+        inherit = np.full(k, -1, np.int64)
+        inherit[heirs] = cand[first]
+        born = inherit < 0
+        fid = np.zeros(k, np.uint64)
+        fid[~born] = self._fid[inherit[~born]]
+        fid[born] = np.arange(self._next_id, self._next_id + int(born.sum()), dtype=np.uint64)
+        self._next_id += int(born.sum())
+        chosen = np.zeros(len(self._fid), bool)
+        chosen[inherit[~born]] = True
+        deaths = self._fid[~chosen]
+
+        # --- 4. fused state of the pairs (Kalman filter), pass-through for the others
+        zv = np.concatenate([veh.position[:, :2], veh.velocity], axis=1)   # (Nv, 4)
+        zr = np.concatenate([road.position[:, :2], road.velocity], axis=1)  # (Nr, 4)
+        x = np.concatenate([zv[pv], zv[vo], zr[ro]]) if k else np.zeros((0, 4))
+        P = np.concatenate([cov_v[pv], cov_v[vo], cov_r[ro]]) if k else np.zeros((0, 4, 4))
+        if n_p:
+            old = inherit[:n_p] >= 0
+            e = inherit[:n_p][old]
+            xp, Pp = x[:n_p].copy(), P[:n_p].copy()                  # new pairs start from z_v
+            xp[old], Pp[old] = predict_cv(self._x[e], self._P[e], stamp - self._t[e],
+                                          cfg.noise.process_accel_std)
+            xp, Pp = update_masked(xp, Pp, zv[pv], cov_v[pv], H_POSITION_VELOCITY, old)
+            xp, Pp = update(xp, Pp, zr[pr], cov_r[pr], H_POSITION_VELOCITY)
+            x[:n_p], P[:n_p] = xp, Pp
+
+        # --- 5. output
+        both = TrackBatch.concatenate([veh, road]) if nr else veh
+        idx = np.concatenate([pv, vo, nv + ro]).astype(np.int64)
+        out = both.take(idx)
+        out.ids = fid
+        out.position = out.position.copy()
+        out.position[:, :2] = x[:, :2]
+        out.velocity = x[:, 2:].copy()
+        out.covariance = P
+        if n_p:                             # a pair whose vehicle type is UNKNOWN takes the roadside's
+            unk = out.obj_type[:n_p] == 0
+            out.obj_type[:n_p][unk] = road.obj_type[pr][unk]
+        src = np.concatenate([np.full(n_p, SOURCE_FUSED, np.uint8),
+                              np.full(len(vo), SOURCE_VEHICLE, np.uint8),
+                              np.full(len(ro), SOURCE_ROADSIDE, np.uint8)])
+        has_v = np.concatenate([np.ones(n_p + len(vo), bool), np.zeros(len(ro), bool)])
+        has_r = np.concatenate([np.ones(n_p, bool), np.zeros(len(vo), bool), np.ones(len(ro), bool)])
+        vid = np.zeros(k, np.uint64)
+        vid[has_v] = veh.ids[np.concatenate([pv, vo])] if nv else vid[has_v]
+        rid = np.zeros(k, np.uint64)
+        rid[has_r] = road.ids[np.concatenate([pr, ro])] if nr else rid[has_r]
+        n_trunc = max(0, k - cfg.caps.max_fused_tracks)
+        if n_trunc:
+            sl = slice(0, cfg.caps.max_fused_tracks)
+            out, src, vid, has_v, rid, has_r = (out.take(sl), src[sl], vid[sl], has_v[sl],
+                                                rid[sl], has_r[sl])
+            deaths = np.concatenate([deaths, fid[sl.stop:]])
+            x, P, fid = x[sl], P[sl], fid[sl]
+            born = born[sl]
+
+        # --- 6. state for the next frame
+        self._fid, self._vid, self._hv, self._rid, self._hr = fid, vid, has_v, rid, has_r
+        self._x, self._P, self._t = x, P, np.full(len(fid), stamp)
+        road_silent = self.status(stamp)['roadside_silent']
+        return FusedFrame(stamp=stamp, tracks=out, source=src, vehicle_id=vid, has_vehicle=has_v,
+                          roadside_id=rid, has_roadside=has_r, roadside_age=float(age),
+                          roadside_used=used, roadside_silent=road_silent,
+                          births=fid[born], deaths=deaths, n_kept=n_kept,
+                          n_new_pairs=n_p - n_kept, n_truncated=n_trunc)
+
+    def _pair_feasible(self, veh, road, cov_v, cov_r, speed_v, speed_r, iv, ir, scale):
+        """(B,) bool: pairs (iv[b], ir[b]) inside the gates scaled by ``scale``."""
+        cfg = self.config
+        d = veh.position[iv, :2] - road.position[ir, :2]
+        eucl = np.hypot(d[:, 0], d[:, 1])
+        mahal = None
+        if cfg.cost.metric == 'mahalanobis':
+            S = cov_v[iv, :2, :2] + cov_r[ir, :2, :2]
+            det = np.maximum(S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0], 1e-12)
+            d2 = (S[:, 1, 1] * d[:, 0] ** 2 - (S[:, 0, 1] + S[:, 1, 0]) * d[:, 0] * d[:, 1]
+                  + S[:, 0, 0] * d[:, 1] ** 2) / det
+            mahal = np.sqrt(np.maximum(d2, 0.0))
+        tv, tr = veh.obj_type[iv].astype(np.int64), road.obj_type[ir].astype(np.int64)
+        compat = (tv == tr) | (tv == 0) | (tr == 0)
+        dh = heading_diff_mod_pi(veh.heading[iv], road.heading[ir])
+        use = (tv != TYPE_PEDESTRIAN) & (tr != TYPE_PEDESTRIAN)
+        if cfg.gate.heading_min_speed > 0:
+            use &= (speed_v[iv] >= cfg.gate.heading_min_speed) & (speed_r[ir] >= cfg.gate.heading_min_speed)
+        _, feas = gated_cost(eucl, compat, dh=dh, use_heading=use, mahal=mahal, config=cfg,
+                             gate_scale=scale)
+        return feas

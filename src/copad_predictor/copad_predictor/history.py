@@ -1,0 +1,151 @@
+"""The predictor's memory: the last 5 s of every fused agent on the 10 Hz grid (ROS-free).
+
+Fixed-size numpy ring buffers, so memory is bounded by ``max_agents x steps`` whatever the input:
+
+- a frame at stamp ``t`` goes to grid step ``k = round((t - t0) / step)``; its slot is ``k % steps``.
+  Advancing from step ``k0`` to ``k1`` clears the slots of the skipped steps, so a gap in the
+  stream becomes missing steps (``valid == False``), which is what the model's masks expect;
+- a stamp earlier than the last one (bag loop, new scene) resets everything;
+- an agent not seen for ``drop_after_s`` is forgotten and its slot reused;
+- when all ``max_agents`` slots are taken, further new agents are refused and counted.
+
+References: the 50-step, 0.1 s history of DAIR-V2X-Seq (``copad_dataset.scene``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from copad_dataset.scene import HISTORY_STEPS, STEP_S
+
+
+@dataclass
+class HistorySnapshot:
+    """Agents in the buffer, oldest step first (index ``steps - 1`` is the newest frame)."""
+
+    stamp_ns: int                # stamp of the newest frame
+    track_id: np.ndarray         # (N,) uint64
+    type: np.ndarray             # (N,) uint8
+    sub_type: np.ndarray         # (N,) uint8
+    position: np.ndarray         # (N, T, 2) float64 world frame [m]
+    heading: np.ndarray          # (N, T) [rad]
+    velocity: np.ndarray         # (N, T, 2) [m/s]
+    valid: np.ndarray            # (N, T) bool
+
+    def __len__(self) -> int:
+        return int(self.track_id.shape[0])
+
+    def with_min_history(self, min_steps: int) -> 'HistorySnapshot':
+        """Only agents with at least ``min_steps`` valid steps and seen in the newest frame."""
+        keep = (self.valid.sum(axis=1) >= min_steps) & self.valid[:, -1]
+        return HistorySnapshot(self.stamp_ns, self.track_id[keep], self.type[keep],
+                               self.sub_type[keep], self.position[keep], self.heading[keep],
+                               self.velocity[keep], self.valid[keep])
+
+
+class AgentHistory:
+    """Ring buffer of the last ``steps`` grid steps for up to ``max_agents`` agents."""
+
+    def __init__(self, steps: int = HISTORY_STEPS, step_s: float = STEP_S, max_agents: int = 512,
+                 drop_after_s: float = 2.0):
+        self.steps, self.step_ns = int(steps), int(round(step_s * 1e9))
+        self.max_agents = int(max_agents)
+        self.drop_after_steps = max(1, int(round(drop_after_s / step_s)))
+        a, t = self.max_agents, self.steps
+        self._pos = np.zeros((a, t, 2))
+        self._heading = np.zeros((a, t))
+        self._vel = np.zeros((a, t, 2))
+        self._valid = np.zeros((a, t), dtype=bool)
+        self._id = np.zeros(a, dtype=np.uint64)
+        self._type = np.zeros(a, dtype=np.uint8)
+        self._sub_type = np.zeros(a, dtype=np.uint8)
+        self._used = np.zeros(a, dtype=bool)
+        self._last_step = np.zeros(a, dtype=np.int64)
+        self._slot_of: dict[int, int] = {}
+        self._origin_ns: int | None = None
+        self._step: int | None = None
+        self._stamp_ns = 0
+        self.resets = 0
+        self.refused_agents = 0
+
+    def __len__(self) -> int:
+        return len(self._slot_of)
+
+    def reset(self) -> None:
+        self._valid[:] = False
+        self._used[:] = False
+        self._slot_of.clear()
+        self._origin_ns = None
+        self._step = None
+
+    def add_frame(self, stamp_ns: int, track_id, position, heading, velocity, obj_type,
+                  sub_type) -> bool:
+        """Store one frame (M agents). Returns False if the stamp went backwards (state reset
+        first, then the frame is stored as the first of a new history)."""
+        went_back = self._step is not None and stamp_ns < self._stamp_ns - self.step_ns // 2
+        if went_back:
+            self.resets += 1
+            self.reset()
+        if self._origin_ns is None:
+            self._origin_ns = int(stamp_ns)
+        k = int(round((int(stamp_ns) - self._origin_ns) / self.step_ns))
+        if self._step is not None and k > self._step:
+            # Steps skipped since the last frame (and the new one) lose what they held.
+            skipped = np.arange(self._step + 1, k + 1)[-self.steps:] % self.steps
+            self._valid[:, skipped] = False
+        self._step = k if self._step is None else max(self._step, k)
+        self._stamp_ns = int(stamp_ns)
+        slot_t = k % self.steps
+
+        ids = np.asarray(track_id, dtype=np.uint64)
+        slots = np.array([self._slot_for(int(i), k) for i in ids.tolist()], dtype=np.int64)
+        ok = slots >= 0
+        s = slots[ok]
+        self._pos[s, slot_t] = np.asarray(position, dtype=np.float64)[ok, :2]
+        self._heading[s, slot_t] = np.asarray(heading, dtype=np.float64)[ok]
+        self._vel[s, slot_t] = np.asarray(velocity, dtype=np.float64)[ok, :2]
+        self._type[s] = np.asarray(obj_type, dtype=np.uint8)[ok]
+        self._sub_type[s] = np.asarray(sub_type, dtype=np.uint8)[ok]
+        self._valid[s, slot_t] = True
+        self._last_step[s] = k
+        self._forget_stale(k)
+        return not went_back
+
+    def _slot_for(self, track_id: int, k: int) -> int:
+        slot = self._slot_of.get(track_id)
+        if slot is not None:
+            return slot
+        free = np.flatnonzero(~self._used)
+        if free.size == 0:
+            self._forget_stale(k)
+            free = np.flatnonzero(~self._used)
+            if free.size == 0:
+                self.refused_agents += 1
+                return -1
+        slot = int(free[0])
+        self._used[slot] = True
+        self._valid[slot] = False
+        self._id[slot] = track_id
+        self._slot_of[track_id] = slot
+        return slot
+
+    def _forget_stale(self, k: int) -> None:
+        stale = self._used & (k - self._last_step > self.drop_after_steps)
+        for slot in np.flatnonzero(stale).tolist():
+            del self._slot_of[int(self._id[slot])]
+        self._used[stale] = False
+        self._valid[stale] = False
+
+    def snapshot(self) -> HistorySnapshot:
+        """All agents held, steps ordered oldest -> newest (newest = the last frame's step)."""
+        slots = np.flatnonzero(self._used)
+        if self._step is None:
+            order = np.arange(self.steps)
+        else:
+            order = (np.arange(self._step - self.steps + 1, self._step + 1)) % self.steps
+        return HistorySnapshot(
+            stamp_ns=self._stamp_ns, track_id=self._id[slots].copy(), type=self._type[slots].copy(),
+            sub_type=self._sub_type[slots].copy(),
+            position=self._pos[slots][:, order], heading=self._heading[slots][:, order],
+            velocity=self._vel[slots][:, order], valid=self._valid[slots][:, order])

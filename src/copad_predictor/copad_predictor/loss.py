@@ -1,0 +1,79 @@
+"""Training loss, equation 7: L = L_cls + L_reg + alpha * L_anchor.
+
+All terms are computed in each agent's frame relative to its last observed position (the
+ground-truth future is rotated by R_i^T, as the model's outputs are).
+
+- Best mode k*: smallest summed L2 over the valid future steps (HiVT).
+- L_reg: Laplace negative log-likelihood of mode k*, summed over x/y and averaged over all valid
+  (agent, future step) pairs: the 1/(N H) of equation 8.
+- L_cls: cross entropy of the mode scores against either HiVT's soft target
+  softmax(-L2_k / valid_steps) (``cls_target='soft'``, default) or the one-hot best mode
+  (``'hard'``). The soft target is detached.
+- L_anchor: Huber loss (delta ``huber_delta``) between mode k*'s anchors and the ground truth at
+  the anchor steps (where that step is valid), summed over x/y, averaged over valid anchors.
+
+Agents that count: real agents with ``predict_mask`` and at least one valid future step.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from .config import CoPADConfig
+from .data.batch import Batch
+from .model.geometry import to_local
+
+
+def local_targets(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ground truth in each agent's frame: (B, N, F, 2) and the valid mask (B, N, F)."""
+    cos, sin = torch.cos(batch.frame_heading), torch.sin(batch.frame_heading)
+    y = to_local(batch.target - batch.frame_pos[:, :, None], cos[:, :, None], sin[:, :, None])
+    valid = batch.target_valid & (batch.agent_mask & batch.predict_mask)[:, :, None]
+    return y, valid
+
+
+def best_mode(loc: torch.Tensor, y: torch.Tensor, valid: torch.Tensor):
+    """loc (M,K,F,2), y (M,F,2), valid (M,F) -> best index (M,), summed L2 (M,K)."""
+    l2 = (loc - y[:, None]).norm(dim=-1) * valid[:, None].to(loc.dtype)      # (M, K, F)
+    l2sum = l2.sum(dim=-1)
+    return l2sum.argmin(dim=-1), l2sum
+
+
+def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> dict:
+    """Returns dict(loss, reg, cls, anchor) of scalars and ``num_agents`` (int)."""
+    y, valid = local_targets(batch)
+    has = valid.any(dim=-1)                                                    # (B, N)
+    zero = out['loc'].sum() * 0.0                                              # keeps the graph
+    if not bool(has.any()):
+        return {'loss': zero, 'reg': zero.detach(), 'cls': zero.detach(),
+                'anchor': zero.detach(), 'num_agents': 0}
+    loc, scale = out['loc'][has], out['scale'][has]                           # (M, K, F, 2)
+    logits = out['logits'][has]                                                # (M, K)
+    y, valid = y[has], valid[has]                                              # (M, F, 2), (M, F)
+    m = loc.shape[0]
+    best, l2sum = best_mode(loc.detach(), y, valid)
+    ar = torch.arange(m, device=loc.device)
+    loc_b, scale_b = loc[ar, best], scale[ar, best]                            # (M, F, 2)
+    nll = (torch.log(2 * scale_b) + (y - loc_b).abs() / scale_b).sum(dim=-1)    # (M, F)
+    vf = valid.to(nll.dtype)
+    reg = (nll * vf).sum() / vf.sum().clamp(min=1.0)
+
+    logp = F.log_softmax(logits, dim=-1)
+    if cfg.cls_target == 'soft':
+        steps = vf.sum(dim=-1, keepdim=True).clamp(min=1.0)
+        target = F.softmax(-l2sum / steps, dim=-1).detach()
+        cls = -(target * logp).sum(dim=-1).mean()
+    else:
+        cls = F.nll_loss(logp, best)
+
+    anchor = zero
+    if cfg.num_anchors:
+        steps_idx = torch.tensor([s - 1 for s in cfg.anchor_steps], device=loc.device)
+        anc = out['anchors'][has][ar, best]                                    # (M, A, 2)
+        gt = y[:, steps_idx]                                                   # (M, A, 2)
+        av = valid[:, steps_idx].to(anc.dtype)                                 # (M, A)
+        hub = F.huber_loss(anc, gt, reduction='none', delta=cfg.huber_delta).sum(dim=-1)
+        anchor = (hub * av).sum() / av.sum().clamp(min=1.0)
+    loss = reg + cls + cfg.anchor_loss_weight * anchor
+    return {'loss': loss, 'reg': reg.detach(), 'cls': cls.detach(),
+            'anchor': anchor.detach(), 'num_agents': m}

@@ -1,0 +1,76 @@
+"""AgentHistory: the predictor node's bounded 5 s buffer."""
+import numpy as np
+
+from copad_predictor.history import AgentHistory
+
+S = 100_000_000  # 0.1 s in ns
+T0 = 1_700_000_000 * 10**9
+
+
+def frame(h, k, ids, x=None):
+    ids = np.asarray(ids, dtype=np.uint64)
+    n = len(ids)
+    x = np.full(n, float(k)) if x is None else np.asarray(x, float)
+    pos = np.stack([x, ids.astype(float), np.zeros(n)], 1)
+    return h.add_frame(T0 + k * S, ids, pos, np.zeros(n), np.zeros((n, 2)), np.ones(n), np.ones(n))
+
+
+def test_steps_are_ordered_oldest_first_and_capped_at_50():
+    h = AgentHistory()
+    for k in range(70):
+        frame(h, k, [1, 2])
+    snap = h.snapshot()
+    assert snap.position.shape == (2, 50, 2) and snap.valid.all()
+    np.testing.assert_array_equal(snap.position[0, :, 0], np.arange(20, 70))
+    assert snap.stamp_ns == T0 + 69 * S
+
+
+def test_gaps_become_missing_steps_and_jitter_snaps_to_grid():
+    h = AgentHistory()
+    frame(h, 0, [1])
+    frame(h, 1, [1])
+    frame(h, 4, [1])                      # steps 2 and 3 never came
+    h.add_frame(T0 + 5 * S + 12_000_000, np.array([1], np.uint64), [[5.0, 0, 0]], [0], [[0, 0]],
+                [1], [1])                 # 12 ms late: still step 5
+    snap = h.snapshot()
+    assert snap.valid[0, -6:].tolist() == [True, True, False, False, True, True]
+    assert snap.position[0, -1, 0] == 5.0
+
+
+def test_agent_that_leaves_loses_its_old_steps_and_is_dropped_later():
+    h = AgentHistory(drop_after_s=1.0)
+    for k in range(10):
+        frame(h, k, [1, 2])
+    for k in range(10, 25):
+        frame(h, k, [1])                  # agent 2 left at step 9
+        if k == 15:
+            assert 2 in h.snapshot().track_id.tolist()
+    snap = h.snapshot()
+    assert snap.track_id.tolist() == [1] and len(h) == 1
+
+
+def test_backwards_stamp_resets_history():
+    h = AgentHistory()
+    for k in range(30):
+        frame(h, k, [1, 2, 3])
+    assert frame(h, 3, [9]) is False      # a loop of the bag
+    snap = h.snapshot()
+    assert snap.track_id.tolist() == [9] and snap.valid.sum() == 1 and h.resets == 1
+
+
+def test_memory_is_bounded_and_refusals_counted():
+    h = AgentHistory(max_agents=4, drop_after_s=0.5)
+    frame(h, 0, [1, 2, 3, 4, 5, 6])
+    assert len(h) == 4 and h.refused_agents == 2
+    for k in range(1, 10):                # the first four go stale, new ones get their slots
+        frame(h, k, [7, 8])
+    assert set(h.snapshot().track_id.tolist()) == {7, 8}
+    assert h._pos.shape == (4, 50, 2)
+
+
+def test_min_history_filter():
+    h = AgentHistory()
+    frame(h, 0, [1])
+    frame(h, 1, [1, 2])
+    snap = h.snapshot().with_min_history(2)
+    assert snap.track_id.tolist() == [1]

@@ -1,0 +1,197 @@
+"""Plan simulation runs, cut them into scenes and write the dataset.
+
+A *run* simulates one junction for ``warmup_s + n_windows * stride_s`` seconds (after the warm-up
+the network is full) and yields one candidate scene per window (windows start every ``stride_s``).
+Runs are numbered per split; run r of split s uses junction ``junctions[r % len(junctions)]`` and
+seeds derived from (seed, split, r) only, and window w of it draws its sensor noise from
+(seed, split, r, w). The demand of a shorter run is a prefix of that of a longer one
+(:mod:`copad_sim.demand`), so the result depends on the seed and the requested counts only, never
+on the number of worker processes: same seed -> byte-identical files.
+
+Candidate windows without an AV or a target are skipped; runs are added in rounds until each split
+has its count. Scene ids are numeric strings, unique over the dataset: train 10000, 10001, ...,
+then val continuing the count.
+"""
+from __future__ import annotations
+
+import atexit
+import math
+import multiprocessing as mp
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from copad_dataset.scene import Scene
+
+from .demand import DENSE_DEMAND, NORMAL_DEMAND, write_routes
+from .junctions import JUNCTIONS, build_network, get_junction
+from .map_export import MapExport, export_map
+from .scenes import SceneConfig, build_scene
+from .simulate import STEP_S, run_simulation
+
+SPLITS = ('train', 'val')
+_SPLIT_CODE = {'train': 1, 'val': 2}
+#: First scene id (ids are numeric strings counting up from here over all splits).
+FIRST_SCENE_ID = 10000
+#: Unix-like start time of the timestamps [s]; each run gets its own hour.
+BASE_TIME_S = 1626000000
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    seed: int = 0
+    junctions: tuple[str, ...] = tuple(JUNCTIONS)
+    dense: bool = False
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    warmup_s: float = 60.0
+    stride_s: float = 10.0
+    windows_per_run: int = 12
+
+
+@dataclass(frozen=True)
+class RunTask:
+    split: str
+    run_index: int
+    n_windows: int
+
+
+def run_seeds(seed: int, split: str, run_index: int) -> tuple[int, int]:
+    """(demand seed, SUMO seed) of a run, both in [0, 2^31)."""
+    state = np.random.SeedSequence([int(seed), _SPLIT_CODE[split], int(run_index)]).generate_state(2)
+    return int(state[0] & 0x7FFFFFFF), int(state[1] & 0x7FFFFFFF)
+
+
+# Per-process cache of built networks and maps (netconvert output is identical for a spec).
+_CACHE: dict[str, tuple[Path, MapExport]] = {}
+_CACHE_DIR: list[str] = []
+
+
+def _network(name: str) -> tuple[Path, MapExport]:
+    if name not in _CACHE:
+        if not _CACHE_DIR:
+            d = tempfile.mkdtemp(prefix='copad_sim_')
+            _CACHE_DIR.append(d)
+            atexit.register(shutil.rmtree, d, True)
+        spec = get_junction(name)
+        net = build_network(spec, Path(_CACHE_DIR[0]) / name)
+        _CACHE[name] = (net, export_map(net, spec))
+    return _CACHE[name]
+
+
+def simulate_run(task: RunTask, cfg: GenerateConfig) -> list[Scene]:
+    """The valid scenes of one run, in window order (scene ids still empty)."""
+    name = cfg.junctions[task.run_index % len(cfg.junctions)]
+    spec = get_junction(name)
+    net, mexp = _network(name)
+    demand_seed, sumo_seed = run_seeds(cfg.seed, task.split, task.run_index)
+    stride = int(round(cfg.stride_s / STEP_S))
+    warm = int(round(cfg.warmup_s / STEP_S))
+    n_steps = warm + (task.n_windows - 1) * stride + cfg.scene.n_steps
+    with tempfile.TemporaryDirectory(prefix='copad_run_') as tmp:
+        routes = write_routes(spec, Path(tmp) / 'run.rou.xml', n_steps * STEP_S, demand_seed,
+                              DENSE_DEMAND if cfg.dense else NORMAL_DEMAND)
+        record = run_simulation(net, routes, n_steps, sumo_seed)
+    run_tenth = (BASE_TIME_S + _SPLIT_CODE[task.split] * 10_000_000 + task.run_index * 3600) * 10
+    scenes = []
+    for w in range(task.n_windows):
+        start = warm + w * stride
+        rng = np.random.default_rng([int(cfg.seed), _SPLIT_CODE[task.split], task.run_index, w])
+        # Step k of the run is simulation time (k + 1) * 0.1 s.
+        scene = build_scene(record, mexp, spec, start, run_tenth + start + 1, rng, cfg.scene,
+                            split=task.split)
+        if scene is not None:
+            scenes.append(scene)
+    return scenes
+
+
+def _worker(args):
+    task, cfg = args
+    return task, simulate_run(task, cfg)
+
+
+def iter_scenes(cfg: GenerateConfig, counts: dict[str, int], workers: int = 1,
+                on_run=None):
+    """Yield (split, scene) until each split has ``counts[split]`` scenes, ids assigned.
+
+    ``on_run(n_new_scenes)`` is called after each finished run (progress reporting).
+    """
+    next_id = FIRST_SCENE_ID
+    pool = None
+    if workers > 1:
+        ctx = mp.get_context('spawn')  # libsumo holds one simulation per process: fresh processes
+        pool = ctx.Pool(workers)
+    try:
+        for split in SPLITS:
+            need = int(counts.get(split, 0))
+            run_index = 0
+            got = 0
+            empty_rounds = 0
+            while got < need:
+                # Plan this round from what is missing only (not from the worker count), asking
+                # for ~25 % spare windows because some are skipped.
+                want = need - got + max(1, math.ceil(0.25 * (need - got)))
+                tasks = []
+                while want > 0:
+                    n = min(cfg.windows_per_run, want)
+                    tasks.append(RunTask(split, run_index, n))
+                    run_index += 1
+                    want -= n
+                results = (pool.imap(_worker, [(t, cfg) for t in tasks]) if pool
+                           else map(_worker, [(t, cfg) for t in tasks]))
+                got_before = got
+                for _task, scenes in results:
+                    take = scenes[:max(0, need - got)]
+                    for s in take:
+                        s.scene_id = str(next_id)
+                        next_id += 1
+                        yield split, s
+                    got += len(take)
+                    if on_run is not None:
+                        on_run(len(take))
+                empty_rounds = empty_rounds + 1 if got == got_before else 0
+                if empty_rounds >= 3:
+                    raise RuntimeError(f'{split}: three rounds of runs gave no valid scene '
+                                       '(no AV crossing the junction or no target agent)')
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+
+
+def generate(out: str | os.PathLike, cfg: GenerateConfig, n_train: int, n_val: int,
+             workers: int = 1, progress: bool = True) -> dict:
+    """Write ``n_train`` + ``n_val`` scenes under ``out`` (the V2X-Seq-TFD root).
+
+    Returns a summary: scenes per split, seconds, scenes/s, mean agents per scene.
+    """
+    from copad_dataset.writer import write_scene
+    from tqdm import tqdm
+
+    counts = {'train': n_train, 'val': n_val}
+    total = n_train + n_val
+    t0 = time.perf_counter()
+    agents = []
+    done = {s: 0 for s in SPLITS}
+    with tqdm(total=total, unit='scene', disable=not progress, desc='copad-sim') as bar:
+        for split, scene in iter_scenes(cfg, counts, workers):
+            write_scene(out, scene)
+            done[split] += 1
+            agents.append(len(np.unique(scene.ground_truth.track_id)))
+            bar.update(1)
+    dt = time.perf_counter() - t0
+    return {'scenes': done, 'seconds': dt, 'scenes_per_s': total / dt if dt > 0 else float('inf'),
+            'mean_agents': float(np.mean(agents)) if agents else 0.0,
+            'min_agents': int(min(agents)) if agents else 0,
+            'max_agents': int(max(agents)) if agents else 0}
+
+
+def with_ranges(cfg: GenerateConfig, av_range: float, rsu_range: float) -> GenerateConfig:
+    """``cfg`` with other sensor ranges [m]."""
+    sc = cfg.scene
+    return replace(cfg, scene=replace(sc, av=replace(sc.av, range_m=float(av_range)),
+                                      rsu=replace(sc.rsu, range_m=float(rsu_range))))
