@@ -102,6 +102,11 @@ class OnlineConfig:
     backward_tolerance: float = 1.0e-3  # [s] a stamp this much older than the last one resets
     min_speed_for_unflip: float = 1.0  # [m/s] roadside heading flipped to agree with velocity
     validate_inputs: bool = True       # run copad_fusion.validation on every input frame
+    #: True: each pair runs a CV Kalman filter across frames (predict, then the vehicle and the
+    #: roadside update). False: per-frame track-to-track fusion, one Kalman update of the vehicle
+    #: estimate with the propagated roadside estimate (the vehicle track is already filtered by
+    #: its own tracker). See README ("Online fused state") for the measured difference.
+    temporal_filter: bool = False
 
 
 @dataclass

@@ -62,10 +62,15 @@ def predict(x, P, F, Q):
 
 
 def predict_cv(x, P, dt, accel_std):
-    """CV predict with per-track dt (B,) [s], written in 2x2 blocks (no 4x4 matmuls).
+    """CV predict with per-track dt (B,) [s] (or one scalar dt for all), in 2x2 blocks.
 
     With P = [[A, B], [B^T, C]]:  A' = A + dt (B + B^T) + dt^2 C,  B' = B + dt C,  C' = C; then + Q.
+    A scalar dt uses the constant F and Q (x <- F x, P <- F P F^T + Q, 3 batched products).
     """
+    if np.ndim(dt) == 0:
+        F = cv_transition([dt])[0]
+        Q = cv_process_noise([dt], accel_std)[0]
+        return x @ F.T, F @ P @ F.T + Q
     dt = np.asarray(dt, dtype=np.float64).reshape(-1)
     d = dt[:, None, None]
     x = x.copy()
@@ -81,17 +86,28 @@ def predict_cv(x, P, dt, accel_std):
     return x, Pn
 
 
-def update(x, P, z, R, H):
-    """Joseph-form update of every track; returns new (x, P). H (m, 4) or (B, m, 4)."""
-    H = np.asarray(H, dtype=np.float64)
-    Ht = np.swapaxes(H, -1, -2)
-    y = z - np.einsum('...ij,...j->...i', H, x)                # (B, m) innovation
-    PHt = P @ Ht                                                # (B, 4, m)
-    S = H @ PHt + R                                             # (B, m, m)
-    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)   # (B, 4, m) = P H^T S^-1
+def update(x, P, z, R, H=None):
+    """Joseph-form update of every track; returns new (x, P).
+
+    H (m, 4) or (B, m, 4); ``None`` means the identity (position + velocity measured, m = 4),
+    which skips the products with H.
+    """
+    if H is None:
+        y = z - x                                                   # (B, 4) innovation
+        S = P + R                                                   # (B, 4, 4)
+        K = np.swapaxes(np.linalg.solve(S, P), -1, -2)              # P S^-1 (P, S symmetric)
+        I_KH = _I4 - K
+    else:
+        H = np.asarray(H, dtype=np.float64)
+        Ht = np.swapaxes(H, -1, -2)
+        y = z - np.einsum('...ij,...j->...i', H, x)                 # (B, m) innovation
+        PHt = P @ Ht                                                # (B, 4, m)
+        S = H @ PHt + R                                             # (B, m, m)
+        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # P H^T S^-1
+        I_KH = _I4 - K @ H                                          # (B, 4, 4)
     x = x + np.einsum('bij,bj->bi', K, y)
-    I_KH = _I4 - K @ H                                           # (B, 4, 4)
-    P = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    Kt = np.swapaxes(K, -1, -2)
+    P = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ Kt
     return x, P
 
 
@@ -102,7 +118,7 @@ def update_position(x, P, z, R):
 
 def update_position_velocity(x, P, z, R):
     """Position + velocity update: z (B, 4), R (B, 4, 4)."""
-    return update(x, P, z, R, H_POSITION_VELOCITY)
+    return update(x, P, z, R, None)
 
 
 def update_masked(x, P, z, R, H, mask):
@@ -111,42 +127,9 @@ def update_masked(x, P, z, R, H, mask):
     if idx.size == 0:
         return x, P
     x, P = x.copy(), P.copy()
-    Hm = H if np.ndim(H) == 2 else H[idx]
+    Hm = H if H is None or np.ndim(H) == 2 else H[idx]
     x[idx], P[idx] = update(x[idx], P[idx], z[idx], R[idx], Hm)
     return x, P
-
-
-def information_terms(z, R, H):
-    """Per-measurement information contributions: (H^T R^-1 H (B, 4, 4), H^T R^-1 z (B, 4)).
-
-    z (B, m), R (B, m, m) or (m, m), H (m, 4)."""
-    H = np.asarray(H, dtype=np.float64)
-    HtRinv = H.T @ np.linalg.inv(R)                                # (B|1, 4, m)
-    return HtRinv @ H, np.einsum('...ij,...j->...i', HtRinv, z)
-
-
-def update_information(x, P, terms, masks):
-    """Update with several independent measurements at once, in information form.
-
-    ``terms``: list of (A_s (B|1, 4, 4), b_s (B, 4)) from :func:`information_terms`; ``masks``:
-    list of (B,) bool, where source s measured. With Y = P^-1::
-
-        Y+ = Y + sum_s m_s H_s^T R_s^-1 H_s,     x+ = Y+^-1 (Y x + sum_s m_s H_s^T R_s^-1 z_s)
-
-    which equals applying the Kalman updates of the sources one after the other (the measurements
-    are conditionally independent). Rows with no measurement are unchanged.
-    """
-    Y = np.linalg.inv(P)
-    Yn = Y.copy()
-    y = np.einsum('bij,bj->bi', Y, x)
-    for (A, b), m in zip(terms, masks):
-        mf = m.astype(np.float64)
-        Yn += mf[:, None, None] * A
-        y += mf[:, None] * b
-    Pn = np.linalg.inv(Yn)
-    xn = np.einsum('bij,bj->bi', Pn, y)
-    any_m = np.logical_or.reduce(masks) if masks else np.zeros(len(x), bool)
-    return np.where(any_m[:, None], xn, x), np.where(any_m[:, None, None], Pn, P)
 
 
 def measurement_noise(position_std, velocity_std, n: int, with_velocity: bool = True) -> np.ndarray:

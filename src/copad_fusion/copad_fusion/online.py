@@ -35,9 +35,9 @@ import numpy as np
 from .angles import align_mod_pi, heading_diff_mod_pi, unflip_headings
 from .association import cost_matrix, gated_cost, solve
 from .config import FusionConfig
-from .kalman import H_POSITION_VELOCITY, predict_cv, update, update_masked
+from .kalman import predict_cv, update, update_masked
 from .tracks import SOURCE_FUSED, SOURCE_ROADSIDE, SOURCE_VEHICLE, TYPE_PEDESTRIAN, TrackBatch
-from .validation import ValidationReport, map_bounds, sanitize
+from .validation import ValidationReport, class_tables, map_bounds, sanitize
 
 @dataclass
 class FusedFrame:
@@ -89,10 +89,12 @@ class _Index:
 def _filled_covariance(batch: TrackBatch, noise) -> np.ndarray:
     """Track covariances (M, 4, 4), all-zero ones replaced by the source's configured noise."""
     cov = batch.covariance
+    d = np.diag([noise.position_std ** 2] * 2 + [noise.velocity_std ** 2] * 2)
+    if not cov.any():                                   # the common case: no covariances at all
+        return np.broadcast_to(d, cov.shape)
     unknown = ~cov.reshape(len(cov), 16).any(axis=1)
     if not unknown.any():
         return cov
-    d = np.diag([noise.position_std ** 2] * 2 + [noise.velocity_std ** 2] * 2)
     return np.where(unknown[:, None, None], d, cov)
 
 
@@ -103,6 +105,7 @@ class OnlineFusion:
         self.config = config or FusionConfig()
         self.bounds = bounds if bounds is not None else \
             map_bounds(hd_map, self.config.plausibility.map_margin)
+        self._tables = class_tables(self.config)
         self._next_id = 1
         self.last_cost = None              # (cost, feasible) of the last assignment (benchmarks)
         self.reset()
@@ -150,7 +153,7 @@ class OnlineFusion:
         if cfg.online.validate_inputs:
             clean, rep = sanitize(tracks, source='roadside', config=cfg, stamp=stamp,
                                   previous=prev, previous_stamp=self._road_stamp,
-                                  bounds=self.bounds)
+                                  bounds=self.bounds, tables=self._tables)
         else:
             clean, rep = tracks, ValidationReport('roadside', len(tracks), len(tracks))
         if len(clean):
@@ -181,7 +184,7 @@ class OnlineFusion:
         if cfg.online.validate_inputs:
             veh, vrep = sanitize(tracks, source='vehicle', config=cfg, stamp=stamp,
                                  previous=self._veh_prev, previous_stamp=self._veh_stamp,
-                                 bounds=self.bounds)
+                                 bounds=self.bounds, tables=self._tables)
         else:
             veh, vrep = tracks, ValidationReport('vehicle', len(tracks), len(tracks))
         self._veh_prev, self._veh_stamp = veh, stamp
@@ -210,7 +213,7 @@ class OnlineFusion:
         r = self._road
         cov = _filled_covariance(r, cfg.noise.roadside)
         x = np.concatenate([r.position[:, :2], r.velocity], axis=1)
-        x, cov = predict_cv(x, cov, np.full(len(r), age), cfg.noise.process_accel_std)
+        x, cov = predict_cv(x, cov, age, cfg.noise.process_accel_std)   # one dt for the frame
         pos = r.position.copy()
         pos[:, :2] = x[:, :2]
         prop = TrackBatch(ids=r.ids, obj_type=r.obj_type, sub_type=r.sub_type, position=pos,
@@ -289,15 +292,16 @@ class OnlineFusion:
         zr = np.concatenate([road.position[:, :2], road.velocity], axis=1)  # (Nr, 4)
         x = np.concatenate([zv[pv], zv[vo], zr[ro]]) if k else np.zeros((0, 4))
         P = np.concatenate([cov_v[pv], cov_v[vo], cov_r[ro]]) if k else np.zeros((0, 4, 4))
-        if n_p:
+        if n_p and cfg.online.temporal_filter:
             old = inherit[:n_p] >= 0
             e = inherit[:n_p][old]
             xp, Pp = x[:n_p].copy(), P[:n_p].copy()                  # new pairs start from z_v
             xp[old], Pp[old] = predict_cv(self._x[e], self._P[e], stamp - self._t[e],
                                           cfg.noise.process_accel_std)
-            xp, Pp = update_masked(xp, Pp, zv[pv], cov_v[pv], H_POSITION_VELOCITY, old)
-            xp, Pp = update(xp, Pp, zr[pr], cov_r[pr], H_POSITION_VELOCITY)
-            x[:n_p], P[:n_p] = xp, Pp
+            xp, Pp = update_masked(xp, Pp, zv[pv], cov_v[pv], None, old)
+            x[:n_p], P[:n_p] = update(xp, Pp, zr[pr], cov_r[pr], None)
+        elif n_p:                                   # track-to-track: vehicle estimate as prior
+            x[:n_p], P[:n_p] = update(x[:n_p], P[:n_p], zr[pr], cov_r[pr], None)
 
         # --- 5. output
         both = TrackBatch.concatenate([veh, road]) if nr else veh

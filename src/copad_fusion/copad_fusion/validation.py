@@ -24,7 +24,7 @@ Plausibility checks of UNTRUSTED input (roadside by default, ``plausibility.chec
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from .config import FusionConfig
 from .tracks import TAG_AGENT, TrackBatch
 
 _UNKNOWN_VEL_VAR = 1.0e4          # [m^2/s^2] "velocity unknown"
+_FIELDS = tuple(f.name for f in fields(TrackBatch))
 DROP_REASONS = ('nonfinite_position', 'duplicate_id', 'truncated', 'overspeed', 'outside_map',
                 'teleport', 'overaccel')
 REPAIR_REASONS = ('nonfinite_z', 'bad_type', 'bad_sub_type', 'bad_tag', 'nonfinite_velocity',
@@ -86,24 +87,28 @@ def map_bounds(hd_map: HDMap | None, margin: float = 0.0) -> np.ndarray | None:
     return np.concatenate([pts.min(axis=0) - margin, pts.max(axis=0) + margin])
 
 
-def _class_tables(cfg: FusionConfig):
-    """Per-TYPE_* code limit arrays (5,)."""
+def class_tables(cfg: FusionConfig) -> dict:
+    """Per-TYPE_* code limit arrays (5,) of the configuration (pass to :func:`sanitize` to reuse)."""
     lims = [cfg.plausibility.limits(t) for t in OBJECT_TYPES]
-    get = lambda name: np.array([getattr(l, name) for l in lims])  # noqa: E731
-    return {n: get(n) for n in ('max_speed', 'max_accel', 'max_length', 'max_width',
-                                 'max_height', 'default_length', 'default_width',
-                                 'default_height')}
+    tab = {n: np.array([getattr(l, n) for l in lims])
+           for n in ('max_speed', 'max_accel', 'max_length', 'max_width', 'max_height')}
+    tab['max_size'] = np.stack([tab['max_length'], tab['max_width'], tab['max_height']], axis=1)
+    tab['default_size'] = np.array([[l.default_length, l.default_width, l.default_height]
+                                    for l in lims])
+    return tab
 
 
 def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig | None = None,
              stamp: float | None = None, previous: TrackBatch | None = None,
-             previous_stamp: float | None = None, bounds: np.ndarray | None = None
-             ) -> tuple[TrackBatch, ValidationReport]:
+             previous_stamp: float | None = None, bounds: np.ndarray | None = None,
+             tables: dict | None = None) -> tuple[TrackBatch, ValidationReport]:
     """Clean one frame of ``source`` ('vehicle' or 'roadside'); see the module docstring.
 
     ``previous`` / ``previous_stamp``: the previous cleaned frame of the same source (teleport and
-    acceleration checks); ``bounds``: :func:`map_bounds` output (grown by the margin already).
-    Returns (cleaned copy, report); the input is not modified.
+    acceleration checks); ``bounds``: :func:`map_bounds` output (grown by the margin already);
+    ``tables``: :func:`class_tables` of ``config`` (computed when not given).
+    Returns (cleaned batch, report). The input is never modified; a clean frame is returned as is
+    (fields are copied only where something is repaired).
     """
     cfg = config or FusionConfig()
     rep = ValidationReport(source=source, n_in=len(batch))
@@ -115,83 +120,96 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
                len(batch.agent_index)}
     if lengths != {m}:
         raise ValueError(f'inconsistent TrackBatch field lengths: {sorted(lengths)} vs {m} ids')
-    b = TrackBatch(ids=batch.ids.astype(np.uint64, copy=True),
-                   obj_type=batch.obj_type.astype(np.uint8, copy=True),
-                   sub_type=batch.sub_type.astype(np.uint8, copy=True),
-                   position=np.array(batch.position, dtype=np.float64).reshape(m, 3),
-                   heading=np.array(batch.heading, dtype=np.float64).reshape(m),
-                   velocity=np.array(batch.velocity, dtype=np.float64).reshape(m, 2),
-                   size=np.array(batch.size, dtype=np.float64).reshape(m, 3),
-                   covariance=np.array(batch.covariance, dtype=np.float64).reshape(m, 4, 4),
-                   tag=batch.tag.astype(np.uint8, copy=True),
-                   agent_index=batch.agent_index.astype(np.uint8, copy=True))
+    tab = tables if tables is not None else class_tables(cfg)
+    b = TrackBatch(**{f: getattr(batch, f) for f in _FIELDS})     # fields replaced on repair
     keep = np.ones(m, bool)
 
     def drop(reason, mask):
-        mask = mask & keep
-        rep.dropped[reason] += int(mask.sum())
-        keep[mask] = False
+        if mask.any():
+            mask = mask & keep
+            rep.dropped[reason] += int(mask.sum())
+            keep[mask] = False
+
+    def count(reason, mask):
+        rep.repaired[reason] += int((mask & keep).sum())
 
     # --- fields
-    drop('nonfinite_position', ~np.isfinite(b.position[:, :2]).all(axis=1))
-    bad = ~np.isfinite(b.position[:, 2])
-    if bad.any():
-        b.position[bad, 2] = 0.0
-    rep.repaired['nonfinite_z'] = int((bad & keep).sum())
-    bad = b.obj_type >= len(OBJECT_TYPES)
-    b.obj_type[bad] = 0
-    rep.repaired['bad_type'] = int((bad & keep).sum())
-    bad = b.sub_type >= len(SUB_TYPES)
-    b.sub_type[bad] = 0
-    rep.repaired['bad_sub_type'] = int((bad & keep).sum())
-    bad = b.tag > TAG_AGENT
-    b.tag[bad] = 0
-    b.agent_index[bad] = 0
-    rep.repaired['bad_tag'] = int((bad & keep).sum())
-    bad_v = ~np.isfinite(b.velocity).all(axis=1)
-    if bad_v.any():
-        b.velocity[bad_v] = 0.0
-    bad = ~np.isfinite(b.heading)
-    if bad.any():
-        fast = np.hypot(b.velocity[:, 0], b.velocity[:, 1]) > 0.5
-        b.heading[bad] = np.where(fast[bad], np.arctan2(b.velocity[bad, 1], b.velocity[bad, 0]), 0.0)
-    rep.repaired['nonfinite_heading'] = int((bad & keep).sum())
-    b.heading = (b.heading + np.pi) % (2 * np.pi) - np.pi
-    tab = _class_tables(cfg)
+    pos = b.position
+    fin = np.isfinite(pos)
+    if not fin.all():
+        drop('nonfinite_position', ~fin[:, :2].all(axis=1))
+        bad = ~fin[:, 2]
+        if bad.any():
+            b.position = pos = pos.copy()
+            pos[bad, 2] = 0.0
+            count('nonfinite_z', bad)
+    if b.obj_type.max() >= len(OBJECT_TYPES):
+        bad = b.obj_type >= len(OBJECT_TYPES)
+        b.obj_type = np.where(bad, 0, b.obj_type).astype(np.uint8)
+        count('bad_type', bad)
+    if b.sub_type.max() >= len(SUB_TYPES):
+        bad = b.sub_type >= len(SUB_TYPES)
+        b.sub_type = np.where(bad, 0, b.sub_type).astype(np.uint8)
+        count('bad_sub_type', bad)
+    if b.tag.max() > TAG_AGENT:
+        bad = b.tag > TAG_AGENT
+        b.tag = np.where(bad, 0, b.tag).astype(np.uint8)
+        b.agent_index = np.where(bad, 0, b.agent_index).astype(np.uint8)
+        count('bad_tag', bad)
+    bad_v = None
+    fin = np.isfinite(b.velocity)
+    if not fin.all():
+        bad_v = ~fin.all(axis=1)
+        b.velocity = np.where(bad_v[:, None], 0.0, b.velocity)
+    h = b.heading
+    if not np.isfinite(h).all():
+        bad = ~np.isfinite(h)
+        v = b.velocity
+        fast = np.hypot(v[:, 0], v[:, 1]) > 0.5
+        h = np.where(bad, np.where(fast, np.arctan2(v[:, 1], v[:, 0]), 0.0), h)
+        count('nonfinite_heading', bad)
+    if (h < -np.pi).any() or (h >= np.pi).any():
+        h = (h + np.pi) % (2 * np.pi) - np.pi
+    b.heading = h
     t = b.obj_type.astype(np.intp)
-    lim = np.stack([tab['max_length'][t], tab['max_width'][t], tab['max_height'][t]], axis=1)
-    bad = ~(np.isfinite(b.size) & (b.size > 0.0) & (b.size <= lim)).all(axis=1)
-    if bad.any():
-        b.size[bad] = np.stack([tab['default_length'][t[bad]], tab['default_width'][t[bad]],
-                                tab['default_height'][t[bad]]], axis=1)
-    rep.repaired['bad_size'] = int((bad & keep).sum())
-    c = b.covariance
-    d = np.diagonal(c, axis1=1, axis2=2)                                  # (M, 4)
-    finite = np.isfinite(c).all(axis=(1, 2))
-    cs = 0.5 * (c + np.swapaxes(c, 1, 2))
+    sz = b.size
     with np.errstate(invalid='ignore'):
-        bound = np.sqrt(np.abs(d[:, :, None] * d[:, None, :])) * (1 + 1e-9) + 1e-12
-        good = finite & (d >= 0).all(axis=1) & (np.abs(cs) <= bound).all(axis=(1, 2)) \
-            & (np.abs(c - np.swapaxes(c, 1, 2)) <= 1e-6 * (1 + np.abs(c))).all(axis=(1, 2))
-    b.covariance = np.where(good[:, None, None], cs, 0.0)
-    rep.repaired['bad_covariance'] = int((~good & keep).sum())
-    if bad_v.any():                 # velocity unknown: keep position noise, huge velocity variance
+        ok = (sz > 0.0) & (sz <= tab['max_size'][t])                       # False for NaN
+    if not ok.all():
+        bad = ~ok.all(axis=1)
+        b.size = np.where(bad[:, None], tab['default_size'][t], sz)
+        count('bad_size', bad)
+    c = b.covariance
+    if c.any():
+        flat = c.reshape(m, 16)
+        known = flat.any(axis=1)
+        with np.errstate(invalid='ignore'):
+            d = flat[:, ::5]                                                 # (M, 4) diagonal
+            ct = np.swapaxes(c, 1, 2)
+            sym = np.abs(c - ct) <= 1e-6 * (1.0 + np.abs(c))
+            bound = np.sqrt(np.abs(d[:, :, None] * d[:, None, :])) * (1 + 1e-9) + 1e-12
+            good = (d >= 0).all(axis=1) & (sym & (np.abs(c) <= bound)).all(axis=(1, 2))
+        good |= ~known
+        b.covariance = np.where(good[:, None, None], 0.5 * (c + ct), 0.0)
+        count('bad_covariance', ~good)
+    if bad_v is not None:           # velocity unknown: keep position noise, huge velocity variance
         noise = cfg.noise.roadside if source == 'roadside' else cfg.noise.vehicle
-        cv = b.covariance[bad_v]
-        unknown = ~cv.any(axis=(1, 2))
+        cv = b.covariance[bad_v].copy()
+        unknown = ~cv.reshape(len(cv), 16).any(axis=1)
         cv[unknown, 0, 0] = cv[unknown, 1, 1] = noise.position_std ** 2
         cv[:, 2:, :] = 0.0
         cv[:, :, 2:] = 0.0
         cv[:, 2, 2] = cv[:, 3, 3] = _UNKNOWN_VEL_VAR
+        b.covariance = b.covariance.copy()
         b.covariance[bad_v] = cv
-    rep.repaired['nonfinite_velocity'] = int((bad_v & keep).sum())
+        count('nonfinite_velocity', bad_v)
 
     # --- plausibility of untrusted input
     check = cfg.plausibility.check_roadside if source == 'roadside' else \
         cfg.plausibility.check_vehicle
     if check:
-        speed = np.hypot(b.velocity[:, 0], b.velocity[:, 1])
-        drop('overspeed', speed > tab['max_speed'][t])
+        v = b.velocity
+        drop('overspeed', np.hypot(v[:, 0], v[:, 1]) > tab['max_speed'][t])
         if bounds is not None:
             x, y = b.position[:, 0], b.position[:, 1]
             drop('outside_map', (x < bounds[0]) | (y < bounds[1]) | (x > bounds[2]) | (y > bounds[3]))
@@ -200,29 +218,35 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
             if 0.0 < dt <= cfg.plausibility.max_compare_dt:
                 order = np.argsort(previous.ids, kind='stable')
                 sid = previous.ids[order]
-                pos = np.clip(np.searchsorted(sid, b.ids), 0, len(sid) - 1)
-                found = sid[pos] == b.ids
-                j = order[pos]
-                jump = np.hypot(*(b.position[:, :2] - previous.position[j, :2]).T)
+                j = order[np.minimum(np.searchsorted(sid, b.ids), len(sid) - 1)]
+                found = previous.ids[j] == b.ids
+                dp = b.position[:, :2] - previous.position[j, :2]
+                jump = np.hypot(dp[:, 0], dp[:, 1])
                 drop('teleport', found & (jump > tab['max_speed'][t] * dt
                                           + cfg.plausibility.teleport_margin))
-                dv = np.hypot(*(b.velocity - previous.velocity[j]).T)
-                drop('overaccel', found & ~bad_v & (dv > tab['max_accel'][t] * dt
-                                                    + cfg.plausibility.velocity_margin))
+                dv = b.velocity - previous.velocity[j]
+                dv = np.hypot(dv[:, 0], dv[:, 1])
+                if bad_v is not None:
+                    found &= ~bad_v
+                drop('overaccel', found & (dv > tab['max_accel'][t] * dt
+                                           + cfg.plausibility.velocity_margin))
 
     # --- duplicates and the cap (on what is left, input order kept)
-    idx = np.flatnonzero(keep)
-    _, first = np.unique(b.ids[idx], return_index=True)
-    dup = np.ones(len(idx), bool)
-    dup[first] = False
-    dmask = np.zeros(m, bool)
-    dmask[idx[dup]] = True
-    drop('duplicate_id', dmask)
-    idx = np.flatnonzero(keep)
+    ids = b.ids
+    srt = np.sort(ids)
+    if (srt[1:] == srt[:-1]).any():
+        idx = np.flatnonzero(keep)
+        _, first = np.unique(ids[idx], return_index=True)
+        dmask = np.zeros(m, bool)
+        dmask[idx] = True
+        dmask[idx[first]] = False
+        drop('duplicate_id', dmask)
+    n_keep = int(keep.sum())
     cap = cfg.caps.max_tracks_per_frame
-    if len(idx) > cap:
-        rep.dropped['truncated'] += len(idx) - cap
-        keep[idx[cap:]] = False
-    out = b if keep.all() else b.take(keep)
-    rep.n_out = len(out)
+    if n_keep > cap:
+        rep.dropped['truncated'] += n_keep - cap
+        keep[np.flatnonzero(keep)[cap:]] = False
+        n_keep = cap
+    out = b if n_keep == m else b.take(keep)
+    rep.n_out = n_keep
     return out, rep

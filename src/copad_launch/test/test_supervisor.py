@@ -125,3 +125,11 @@ def test_kill_9_of_a_child_is_reported(tmp_path):
     assert result['code'] == 1
     assert 'victim' in out.getvalue() and 'exit code -9' in out.getvalue()
     assert not pid_exists(sup.children[1].pid)
+
+
+def test_ros2_launch_file_compiles():
+    """Only compiled: launch/launch_ros are not installable here (README says so)."""
+    import py_compile
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / 'launch' / 'copad.launch.py'
+    py_compile.compile(str(path), doraise=True, cfile=os.devnull)

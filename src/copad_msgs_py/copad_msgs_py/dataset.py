@@ -55,9 +55,13 @@ def track_ids_to_uint64(ids, *, provenance: bool = False) -> np.ndarray:
 
 
 def seconds_to_ns(t) -> int:
-    """A dataset timestamp [s] (float) -> integer ns, exact for the decimal text of the float
-    (1626247370.1 -> 1626247370100000000; ``int(t * 1e9)`` would be off by up to 128 ns)."""
-    return int((Decimal(repr(float(t))) * NS).to_integral_value())
+    """A dataset timestamp [s] (float) -> integer ns, rounded to the microsecond.
+
+    The dataset's timestamps have at most 6 decimals, and a float64 near 1.6e9 s is within 0.12 us
+    of its decimal text, so the rounding recovers that text exactly even after float arithmetic
+    (1626247370.1 -> 1626247370100000000, while ``int(t * 1e9)`` is off by up to 128 ns).
+    """
+    return int((Decimal(repr(float(t))) * 1_000_000).to_integral_value()) * 1000
 
 
 def ns_to_seconds(ns: int) -> float:

@@ -6,8 +6,9 @@ by (seed, arm, stream), one departure after another, so the demand of a shorter 
 a prefix of the demand of a longer one: a run can be cut short without changing what happened in
 it. SUMO routes the trips itself (``<trip from= to=>``), persons walk over sidewalks and crossings.
 
-Motor vehicles pick their class from :data:`VEHICLE_MIX`; the destination of every trip is another
-arm, drawn in proportion to the arms' weights. Pedestrians start and end within 80 m of the
+Motor vehicles pick their class from :data:`VEHICLE_MIX`; the destination of every vehicle or
+bicycle trip is another arm, drawn in proportion to the arm's weight times a turning weight
+(:data:`TURN_WEIGHTS`: straight 3, left 1, right 1, as at real urban junctions). Pedestrians start and end within 80 m of the
 junction (so that they take part in the scenes instead of walking along the far ends of the arms).
 """
 from __future__ import annotations
@@ -114,20 +115,50 @@ def _stream(rng: np.random.Generator, rate_per_h: float, horizon_s: float, from_
         out.append(Departure(round(t, 1), kind, from_arm, to_arm, depart_pos, arrival_pos))
 
 
+#: Relative weights of the movements of a trip (urban turning ratios, about 60/20/20).
+TURN_WEIGHTS = {'straight': 3.0, 'left': 1.0, 'right': 1.0}
+
+
+def movement(spec: JunctionSpec, from_arm: int, to_arm: int) -> str:
+    """'straight', 'left', 'right' or 'uturn' for a trip entering from one arm and leaving by another."""
+    if from_arm == to_arm:
+        return 'uturn'
+    heading_in = spec.arms[from_arm].angle_deg + 180.0   # driving towards the centre
+    turn = (spec.arms[to_arm].angle_deg - heading_in + 180.0) % 360.0 - 180.0  # CCW positive
+    if abs(turn) < 45.0:
+        return 'straight'
+    return 'left' if turn > 0 else 'right'
+
+
+def destination_weights(spec: JunctionSpec, from_arm: int, stream: str) -> np.ndarray:
+    """Probabilities of the exit arm of a trip from ``from_arm``.
+
+    Vehicles and cyclists: arm weight x turning weight, no U-turns, no left turns for cyclists
+    (which leaves them one exit at a tee's minor road). Pedestrians: arm weights only,
+    their own arm included (they may cross the road they came along).
+    """
+    p = np.array([a.weight for a in spec.arms], dtype=np.float64)
+    if stream != 'pedestrian':
+        for j in range(len(p)):
+            m = movement(spec, from_arm, j)
+            # Cyclists do not turn left across the junction: SUMO's direct bicycle left turns
+            # deadlock with left-turning cars in the junction centre (both wait for each other
+            # forever, as teleporting is off). Real cyclists mostly turn left in two stages.
+            banned = m == 'uturn' or (stream == 'bicycle' and m == 'left')
+            p[j] *= 0.0 if banned else TURN_WEIGHTS[m]
+    return p / p.sum()
+
+
 def make_departures(spec: JunctionSpec, horizon_s: float, seed: int,
                     config: DemandConfig = NORMAL_DEMAND) -> list[Departure]:
     """All departures of a run, sorted by (time, stream order). Deterministic by ``seed``."""
-    weights = np.array([a.weight for a in spec.arms], dtype=np.float64)
     deps: list[tuple[float, int, int, Departure]] = []
     for i, _arm in enumerate(spec.arms):
         for s, (stream, rate) in enumerate((('vehicle', config.vehicles_per_h),
                                             ('bicycle', config.bicycles_per_h),
                                             ('pedestrian', config.pedestrians_per_h))):
             rng = np.random.default_rng([int(seed), i, s])
-            p = weights.copy()
-            if stream != 'pedestrian':
-                p[i] = 0.0  # no U-turn trips; pedestrians may cross their own arm
-            p /= p.sum()
+            p = destination_weights(spec, i, stream)
             for k, d in enumerate(_stream(rng, rate * spec.arms[i].weight, horizon_s, i, p, stream)):
                 deps.append((d.depart, i, s * 1_000_000 + k, d))
     deps.sort(key=lambda x: x[:3])

@@ -117,6 +117,7 @@ class ProcessGroup:
     def start(self, name: str, argv: list[str], *, env: dict | None = None,
               cwd: str | None = None) -> ManagedProcess:
         """Start ``argv`` in a new process group; its output goes to ``<log_dir>/<name>.log``."""
+        argv = [resolve_executable(argv[0]), *argv[1:]]
         log_path = self.log_dir / f'{name}.log'
         log = open(log_path, 'ab')
         child_env = dict(env if env is not None else (self.env or os.environ))
@@ -166,6 +167,15 @@ class ProcessGroup:
 
     def __exit__(self, *exc) -> None:
         self.stop_all()
+
+
+def resolve_executable(name: str) -> str:
+    """A bare command name -> the console script beside ``sys.executable`` when there is one
+    (the venv's ``bin/`` need not be on PATH), else unchanged (PATH lookup)."""
+    if os.sep in name:
+        return name
+    beside = Path(sys.executable).parent / name
+    return str(beside) if beside.exists() else name
 
 
 def pid_exists(pid: int) -> bool:

@@ -1,0 +1,306 @@
+"""copad_predictor node: fused tracks + map -> 6-mode, 5 s predictions for every agent.
+
+Subscribes ``/v2x/fused/tracks`` (TrackArray), ``/v2x/map`` (LaneMap, latched) and
+``/v2x/traffic_lights`` (TrafficLightArray); publishes ``/v2x/predictions`` (PredictionArray),
+``/v2x/predictions/markers`` (MarkerArray) and ``/diagnostics``.
+
+The subscription callback only stores the frame in the 5 s history (cheap); a worker thread
+predicts the newest frame. When inference falls behind, older unprocessed frames are skipped
+(counted), never queued. The model comes from a checkpoint; without one, or when it fails, the
+constant-velocity fallback runs and ``/diagnostics`` says so.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import Marker, MarkerArray
+
+from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArray
+from copad_msgs_py import convert
+from copad_msgs_py.arrays import PredictionArrays
+from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.stats import LatencyStats, RateMeter
+from copad_predictor.history import AgentHistory
+from copad_predictor.inference import Forecaster
+
+#: Fused tracks: reliable, a short queue (the newest frame is what matters).
+TRACKS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST)
+#: The map is latched: a node started late still gets it.
+MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+PREDICTIONS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST)
+
+STEP_NS = 100_000_000
+
+
+def _desc(text: str, *, read_only=False, frange=None, irange=None) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if frange:
+        d.floating_point_range = [FloatingPointRange(from_value=frange[0], to_value=frange[1])]
+    if irange:
+        d.integer_range = [IntegerRange(from_value=irange[0], to_value=irange[1], step=1)]
+    return d
+
+
+class PredictorNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('copad_predictor', **kwargs)
+        p = self.declare_parameter
+        self.checkpoint = p('checkpoint', '', _desc('checkpoint path; "" = shipped, "none" = CV',
+                                                    read_only=True)).value
+        self.device = p('device', 'cpu', _desc('torch device', read_only=True)).value
+        self.num_threads = p('num_threads', 2, _desc('torch threads', read_only=True,
+                                                     irange=(1, 64))).value
+        self.map_file = p('map_file', '', _desc('hdmap json file (instead of /v2x/map)',
+                                                read_only=True)).value
+        self.frame_id = p('frame_id', 'map', _desc('world frame of input and output')).value
+        self.min_history = p('min_history_steps', 2, _desc('valid steps needed to predict',
+                                                           irange=(1, 50))).value
+        drop_after = p('drop_after_s', 2.0, _desc('forget agents unseen this long [s]',
+                                                  read_only=True, frange=(0.1, 60.0))).value
+        self.max_agents = p('max_agents', 256, _desc('history capacity / per-frame cap',
+                                                     read_only=True, irange=(1, 100000))).value
+        self.rate_hz = p('predict_rate_hz', 0.0, _desc('0 = every frame', frange=(0.0, 100.0))).value
+        self.markers = p('publish_markers', True, _desc('publish RViz markers')).value
+        self.line_width = p('marker_line_width', 0.3, _desc('marker line width [m]',
+                                                            frange=(0.01, 5.0))).value
+        self.max_future_s = p('max_future_stamp_s', 5.0, _desc('drop frames this far ahead [s]',
+                                                               frange=(0.1, 3600.0))).value
+        period = p('diagnostics_period_s', 1.0, _desc('diagnostics period [s]', read_only=True,
+                                                      frange=(0.1, 60.0))).value
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.history = AgentHistory(max_agents=self.max_agents, drop_after_s=drop_after)
+        self.forecaster = Forecaster(self.checkpoint, device=self.device,
+                                     num_threads=self.num_threads)
+        self.lanes = None
+        self.lights: dict[str, str] = {}
+        if self.map_file:
+            self._load_map_file(self.map_file)
+        self.counts = dict(frames=0, predicted=0, skipped=0, dropped_messages=0, dropped_tracks=0,
+                           bad_map=0, bad_lights=0, resets=0, model_failures=0)
+        self.last_problem = ''
+        self.rate = RateMeter()
+        self.latency = LatencyStats()
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._pending = None            # (stamp_ns, receive_monotonic_ns, ids) of the newest frame
+        self._last_predict = 0.0
+        self._closing = False
+
+        self.pub = self.create_publisher(PredictionArray, '/v2x/predictions', PREDICTIONS_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, '/v2x/predictions/markers', 10)
+        self.diag = DiagnosticsPublisher(self)
+        self.create_subscription(TrackArray, '/v2x/fused/tracks', self._on_tracks, TRACKS_QOS)
+        self.create_subscription(LaneMap, '/v2x/map', self._on_map, MAP_QOS)
+        self.create_subscription(TrafficLightArray, '/v2x/traffic_lights', self._on_lights, 10)
+        self.create_timer(period, self._publish_diagnostics)
+        self._worker = threading.Thread(target=self._work, name='copad-inference', daemon=True)
+        self._worker.start()
+        self.get_logger().info(f'model: {self.forecaster.name}'
+                               + (f' ({self.forecaster.problem})' if self.forecaster.problem else ''))
+
+    # ----------------------------------------------------------------- parameters
+    def _on_set_parameters(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+        for prm in params:
+            if prm.name == 'min_history_steps':
+                self.min_history = prm.value
+            elif prm.name == 'predict_rate_hz':
+                self.rate_hz = prm.value
+            elif prm.name == 'publish_markers':
+                self.markers = prm.value
+            elif prm.name == 'frame_id':
+                self.frame_id = prm.value
+        return SetParametersResult(successful=True)
+
+    # ----------------------------------------------------------------- inputs
+    def _problem(self, what: str) -> None:
+        self.last_problem = what
+        self.get_logger().warn(what, throttle_duration_sec=2.0)
+
+    def _on_tracks(self, msg: TrackArray) -> None:
+        received = time.monotonic_ns()
+        try:
+            arrays = convert.track_array_to_arrays(msg, strict=False)
+        except Exception as exc:  # noqa: BLE001 - a malformed message must not stop the node
+            self.counts['dropped_messages'] += 1
+            self._problem(f'dropped fused frame: {exc}')
+            return
+        if arrays.frame_id != self.frame_id:
+            self.counts['dropped_messages'] += 1
+            self._problem(f'dropped fused frame in frame {arrays.frame_id!r} (expected '
+                          f'{self.frame_id!r})')
+            return
+        newest = self.history._stamp_ns if self.history._step is not None else None
+        if newest is not None and arrays.stamp_ns > newest + self.max_future_s * 1e9:
+            self.counts['dropped_messages'] += 1
+            self._problem(f'dropped fused frame stamped {(arrays.stamp_ns - newest) / 1e9:.1f} s '
+                          'ahead of the last one')
+            return
+        finite = (np.isfinite(arrays.position[:, :2]).all(1) & np.isfinite(arrays.heading)
+                  & np.isfinite(arrays.velocity[:, :2]).all(1))
+        _, first = np.unique(arrays.id, return_index=True)
+        unique = np.zeros(len(arrays), bool)
+        unique[first] = True
+        keep = np.flatnonzero(finite & unique)[:self.max_agents]
+        dropped = len(arrays) - len(keep)
+        if dropped:
+            self.counts['dropped_tracks'] += dropped
+            self._problem(f'dropped {dropped} of {len(arrays)} fused tracks (non-finite, '
+                          f'duplicate id or over max_agents={self.max_agents})')
+        a = arrays.take(keep)
+        with self._cond:
+            if not self.history.add_frame(a.stamp_ns, a.id, a.position, a.heading, a.velocity,
+                                          a.type, a.sub_type):
+                self.counts['resets'] += 1
+                self.get_logger().info('stamps went backwards: history reset')
+            self.counts['frames'] += 1
+            if self._pending is not None:
+                self.counts['skipped'] += 1
+            self._pending = (a.stamp_ns, received)
+            self._cond.notify()
+
+    def _on_map(self, msg: LaneMap) -> None:
+        try:
+            self.lanes = convert.lane_map_to_lanes(msg)
+            self.get_logger().info(f'map {msg.map_id!r}: {len(self.lanes)} lanes')
+        except Exception as exc:  # noqa: BLE001
+            self.counts['bad_map'] += 1
+            self._problem(f'ignored map message (kept the previous map): {exc}')
+
+    def _on_lights(self, msg: TrafficLightArray) -> None:
+        try:
+            d = convert.lights_msg_to_arrays(msg)
+            self.lights = dict(zip(d['lane_id'].tolist(), d['color'][:, 0].tolist()))
+        except Exception as exc:  # noqa: BLE001
+            self.counts['bad_lights'] += 1
+            self._problem(f'ignored traffic-light message: {exc}')
+
+    def _load_map_file(self, path: str) -> None:
+        from copad_dataset.reader import read_hdmap
+        try:
+            self.lanes = list(read_hdmap(Path(path)).lanes.values())
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().error(f'map_file {path}: {exc}; waiting for /v2x/map instead')
+
+    # ----------------------------------------------------------------- inference
+    def _work(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._closing:
+                    self._cond.wait(0.2)
+                if self._closing:
+                    return
+                if self.rate_hz > 0 and time.monotonic() - self._last_predict < 1.0 / self.rate_hz:
+                    self._cond.wait(max(0.0, 1.0 / self.rate_hz -
+                                        (time.monotonic() - self._last_predict)))
+                    continue
+                stamp_ns, received = self._pending
+                self._pending = None
+                snap = self.history.snapshot().with_min_history(self.min_history)
+                lanes, lights = self.lanes, dict(self.lights)
+            self._last_predict = time.monotonic()
+            try:
+                self._predict_and_publish(snap, stamp_ns, received, lanes, lights)
+            except Exception as exc:  # noqa: BLE001 - keep serving
+                self.counts['model_failures'] += 1
+                self._problem(f'prediction failed: {exc!r}')
+
+    def _predict_and_publish(self, snap, stamp_ns, received, lanes, lights) -> None:
+        result = self.forecaster.predict(snap, lanes, lights)
+        if result.fallback_reason:
+            self.counts['model_failures'] += 1
+            self._problem(f'model failed, constant velocity used: {result.fallback_reason}')
+        order = np.argsort(-result.probabilities, axis=1)         # modes by decreasing probability
+        probs = np.take_along_axis(result.probabilities, order, 1).astype(np.float32)
+        probs = probs / probs.sum(axis=1, keepdims=True) if len(probs) else probs
+        traj = np.take_along_axis(result.trajectories, order[:, :, None, None], 1)
+        scales = (np.take_along_axis(result.scales, order[:, :, None, None], 1)
+                  if result.scales is not None else None)
+        arrays = PredictionArrays(stamp_ns=stamp_ns, frame_id=self.frame_id, time_step_ns=STEP_NS,
+                                  model=result.model, track_id=snap.track_id, type=snap.type,
+                                  sub_type=snap.sub_type, probability=probs, positions=traj,
+                                  scales=scales)
+        self.pub.publish(convert.arrays_to_prediction_array(arrays))
+        self.latency.add((time.monotonic_ns() - received) / 1e9)
+        self.rate.tick()
+        self.counts['predicted'] += 1
+        if self.markers:
+            self.marker_pub.publish(self._markers(arrays))
+
+    def _markers(self, p: PredictionArrays) -> MarkerArray:
+        out = MarkerArray()
+        clear = Marker(action=Marker.DELETEALL)      # stale markers of the previous frame go
+        clear.header.frame_id = p.frame_id
+        out.markers.append(clear)
+        stamp = convert.rclpy_factory().time(p.stamp_ns)
+        from geometry_msgs.msg import Point
+        for i in range(len(p)):
+            for k in range(p.positions.shape[1]):
+                m = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns='copad_predictions',
+                           id=i * p.positions.shape[1] + k)
+                m.header.frame_id, m.header.stamp = p.frame_id, stamp
+                m.scale.x = float(self.line_width)
+                m.pose.orientation.w = 1.0
+                m.color.r, m.color.g, m.color.b = 0.1, 0.4, 1.0
+                m.color.a = float(0.15 + 0.85 * p.probability[i, k])
+                m.points = [Point(x=float(x), y=float(y)) for x, y in p.positions[i, k].tolist()]
+                out.markers.append(m)
+        return out
+
+    # ----------------------------------------------------------------- diagnostics
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            agents = len(self.history)
+        lat = self.latency.summary_ms()
+        level = OK
+        message = 'ok'
+        if self.forecaster.is_fallback:
+            level, message = WARN, f'constant-velocity fallback ({self.forecaster.problem})'
+        if self.lanes is None:
+            level = max(level, WARN)
+            message = message if message != 'ok' else 'no map yet'
+        values = dict(model=self.forecaster.name, rate_hz=self.rate.rate(), agents=agents,
+                      latency_p50_ms=lat['p50_ms'], latency_p99_ms=lat['p99_ms'],
+                      map_lanes=len(self.lanes) if self.lanes is not None else 0,
+                      last_problem=self.last_problem, **self.counts)
+        self.diag.publish([self.diag.status('copad_predictor: prediction', level, message, values,
+                                            hardware_id='copad_predictor')])
+
+    def close(self) -> None:
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
+        self._worker.join(timeout=5)
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PredictorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == '__main__':
+    main()
