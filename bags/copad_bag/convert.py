@@ -123,10 +123,11 @@ def scene_messages(scene, *, infra_latency_ns: int = 0, frame_id: str = 'map', s
 def convert_dataset(dataset_dir, out, *, split: str = 'val', scene_ids=None,
                     infra_latency_s: float = 0.0, storage: str = 'mcap', force: bool = False,
                     scene_gap_s: float = 0.5, frame_id: str = 'map', progress: bool = True,
-                    strict: bool = False) -> ConvertResult:
+                    strict: bool = False, report=None) -> ConvertResult:
     """Convert scenes of ``dataset_dir`` (the V2X-Seq-TFD folder) into one bag at ``out``.
 
     ``scene_ids``: the scenes in this order (default: every scene of the split, sorted).
+    ``report``: a :class:`copad_dataset.RepairReport` collecting the reader's repairs.
     Raises :class:`BagError` (OUT exists, no scenes, bad options) or the dataset's
     :class:`~copad_dataset.errors.DatasetError` naming the bad file; nothing is left at ``out``
     then.
@@ -164,7 +165,8 @@ def convert_dataset(dataset_dir, out, *, split: str = 'val', scene_ids=None,
         next_start = None
         bar = tqdm(scene_ids, desc='convert', unit='scene', disable=not progress)
         for sid in bar:
-            scene = read_scene(dataset_dir, split, sid, strict=strict)
+            scene = read_scene(dataset_dir, split, sid, views=('vehicle', 'infrastructure'),
+                               strict=strict, report=report)
             try:
                 items, start, end = scene_messages(scene, infra_latency_ns=latency_ns,
                                                    frame_id=frame_id, store=store)

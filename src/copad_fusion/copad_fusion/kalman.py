@@ -65,11 +65,14 @@ def predict_cv(x, P, dt, accel_std):
     """CV predict with per-track dt (B,) [s] (or one scalar dt for all), in 2x2 blocks.
 
     With P = [[A, B], [B^T, C]]:  A' = A + dt (B + B^T) + dt^2 C,  B' = B + dt C,  C' = C; then + Q.
-    A scalar dt uses the constant F and Q (x <- F x, P <- F P F^T + Q, 3 batched products).
+    A scalar dt uses the constant F and Q (x <- F x, P <- F P F^T + Q, 3 batched products; a
+    broadcast P, one matrix for all rows, is propagated once and returned broadcast).
     """
     if np.ndim(dt) == 0:
         F = cv_transition([dt])[0]
         Q = cv_process_noise([dt], accel_std)[0]
+        if _shared(P):                                   # one covariance for all rows
+            return x @ F.T, np.broadcast_to(F @ P[0] @ F.T + Q, P.shape)
         return x @ F.T, F @ P @ F.T + Q
     dt = np.asarray(dt, dtype=np.float64).reshape(-1)
     d = dt[:, None, None]
@@ -86,12 +89,26 @@ def predict_cv(x, P, dt, accel_std):
     return x, Pn
 
 
+def _shared(a) -> bool:
+    """True when all rows of a (B, ...) array are one broadcast row (stride 0, B > 0)."""
+    return a.ndim == 3 and a.shape[0] > 0 and a.strides[0] == 0
+
+
 def update(x, P, z, R, H=None):
     """Joseph-form update of every track; returns new (x, P).
 
     H (m, 4) or (B, m, 4); ``None`` means the identity (position + velocity measured, m = 4),
-    which skips the products with H.
+    which skips the products with H. When P and R are broadcast arrays (one matrix for all
+    rows, stride 0) the gain is computed once and the returned P is broadcast too.
     """
+    if H is None and _shared(P) and _shared(R):
+        # Every row has the same P and R (broadcast arrays, as built from configured noise):
+        # one gain for all. Same arithmetic as below, on a single 4x4.
+        P0, R0 = P[0], R[0]
+        K = np.linalg.solve(P0 + R0, P0).T
+        I_KH = _I4 - K
+        P1 = I_KH @ P0 @ I_KH.T + K @ R0 @ K.T
+        return x + (z - x) @ K.T, np.broadcast_to(P1, P.shape)
     if H is None:
         y = z - x                                                   # (B, 4) innovation
         S = P + R                                                   # (B, 4, 4)

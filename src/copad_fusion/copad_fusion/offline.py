@@ -247,7 +247,7 @@ def _fill_nearest(values, valid):
     return np.take_along_axis(values, idx, axis=1)
 
 
-class _Assembler:
+class RowAssembler:
     """Collects output rows as (per-track string table, per-row numeric arrays) and materialises
     the per-row string columns once, already sorted (unicode arrays are costly to copy)."""
 
@@ -298,7 +298,7 @@ def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
     assoc, _ = _match(gv, gi, cfg)
     iv, ii = assoc.matches[:, 0], assoc.matches[:, 1]
     origin = np.asarray(scene.origin, dtype=np.float64)[:2]
-    out = _Assembler()
+    out = RowAssembler()
 
     # --- matched pairs: Kalman fusion over the history
     if len(iv):

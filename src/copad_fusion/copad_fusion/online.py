@@ -98,6 +98,13 @@ def _filled_covariance(batch: TrackBatch, noise) -> np.ndarray:
     return np.where(unknown[:, None, None], d, cov)
 
 
+def _rows(a, idx):
+    """a[idx], kept as a broadcast array when all rows of ``a`` are one (see kalman.update)."""
+    if a.ndim == 3 and a.shape[0] and a.strides[0] == 0:
+        return np.broadcast_to(a[0], (len(idx),) + a.shape[1:])
+    return a[idx]
+
+
 class OnlineFusion:
     """Streaming fusion; see the module docstring. Not thread-safe (one caller at a time)."""
 
@@ -203,40 +210,41 @@ class OnlineFusion:
 
     # ------------------------------------------------------------------ core
     def _roadside_at(self, stamp: float):
-        """Latest roadside frame propagated to ``stamp`` -> (batch, covariance (M, 4, 4), age)."""
+        """Latest roadside frame propagated to ``stamp`` -> (batch, age, used); the batch's
+        covariance is the propagated one (configured noise where the input had none)."""
         cfg = self.config
         if self._road is None:
-            return TrackBatch(), np.zeros((0, 4, 4)), float('nan'), False
+            return TrackBatch(), float('nan'), False
         age = stamp - self._road_stamp
         if abs(age) > cfg.online.max_roadside_age or len(self._road) == 0:
-            return TrackBatch(), np.zeros((0, 4, 4)), age, False
+            return TrackBatch(), age, False
         r = self._road
         cov = _filled_covariance(r, cfg.noise.roadside)
         x = np.concatenate([r.position[:, :2], r.velocity], axis=1)
         x, cov = predict_cv(x, cov, age, cfg.noise.process_accel_std)   # one dt for the frame
         pos = r.position.copy()
         pos[:, :2] = x[:, :2]
-        prop = TrackBatch(ids=r.ids, obj_type=r.obj_type, sub_type=r.sub_type, position=pos,
+        zeros = np.zeros(len(r), np.uint8)
+        return TrackBatch(ids=r.ids, obj_type=r.obj_type, sub_type=r.sub_type, position=pos,
                           heading=r.heading, velocity=r.velocity, size=r.size, covariance=cov,
-                          tag=np.zeros(len(r), np.uint8), agent_index=np.zeros(len(r), np.uint8))
-        return prop, cov, age, True
+                          tag=zeros, agent_index=zeros), age, True
 
     def _fuse(self, stamp: float, veh: TrackBatch) -> FusedFrame:
         cfg = self.config
-        road, cov_r, age, used = self._roadside_at(stamp)
+        road, age, used = self._roadside_at(stamp)
         nv, nr = len(veh), len(road)
-        cov_v = _filled_covariance(veh, cfg.noise.vehicle) if nv else np.zeros((0, 4, 4))
-        vindex, rindex = _Index(veh.ids), _Index(road.ids)
+        cov_v = _filled_covariance(veh, cfg.noise.vehicle)                 # (Nv, 4, 4)
+        cov_r = road.covariance                                            # (Nr, 4, 4) propagated
         speed_v = np.hypot(veh.velocity[:, 0], veh.velocity[:, 1])
         speed_r = np.hypot(road.velocity[:, 0], road.velocity[:, 1])
+        # Where the previous output tracks' source tracks are in this frame (-1: absent).
+        e_v = np.where(self._hv, _Index(veh.ids).find(self._vid), -1)      # (E,)
+        e_r = np.where(self._hr, _Index(road.ids).find(self._rid), -1)
 
         # --- 1. keep previous bindings inside the looser gate (hysteresis)
-        bound = np.flatnonzero(self._hv & self._hr)
-        bv = vindex.find(self._vid[bound])
-        br = rindex.find(self._rid[bound])
-        ok = (bv >= 0) & (br >= 0)
-        bv, br = bv[ok], br[ok]
-        if len(bv):
+        b = np.flatnonzero((e_v >= 0) & (e_r >= 0))
+        bv, br = e_v[b], e_r[b]
+        if len(b):
             keep = self._pair_feasible(veh, road, cov_v, cov_r, speed_v, speed_r, bv, br,
                                        cfg.online.keep_gate_factor)
             bv, br = bv[keep], br[keep]
@@ -256,22 +264,20 @@ class OnlineFusion:
             cov_b=cov_r[fr, :2, :2] if use_m else None, config=cfg)
         self.last_cost = (cost, feas)
         assoc = solve(cost, feas)
-        pv = np.concatenate([bv, fv[assoc.matches[:, 0]]]).astype(np.int64)
+        pv = np.concatenate([bv, fv[assoc.matches[:, 0]]]).astype(np.int64)   # pairs
         pr = np.concatenate([br, fr[assoc.matches[:, 1]]]).astype(np.int64)
-        vo = fv[assoc.unmatched_a]
-        ro = fr[assoc.unmatched_b]
-        n_p = len(pv)
+        vo, ro = fv[assoc.unmatched_a], fr[assoc.unmatched_b]                  # single-source
+        n_p, n_vo = len(pv), len(vo)
+        k = n_p + n_vo + len(ro)
+        src_v = np.concatenate([pv, vo])                   # vehicle track of output 0..n_p+n_vo
+        src_r = np.concatenate([pr, ro])                   # roadside track of outputs 0..n_p, tail
 
-        # --- 3. output entities and identities
-        k = n_p + len(vo) + len(ro)
-        ent_of_v = np.full(nv, -1, np.int64)
-        ent_of_v[pv] = np.arange(n_p)
-        ent_of_v[vo] = n_p + np.arange(len(vo))
-        ent_of_r = np.full(nr, -1, np.int64)
+        # --- 3. identities: heir = output containing the old vehicle track, else its roadside one
+        ent_of_v = np.empty(nv, np.int64)
+        ent_of_v[src_v] = np.arange(n_p + n_vo)
+        ent_of_r = np.empty(nr, np.int64)
         ent_of_r[pr] = np.arange(n_p)
-        ent_of_r[ro] = n_p + len(vo) + np.arange(len(ro))
-        e_v = np.where(self._hv, vindex.find(self._vid), -1)
-        e_r = np.where(self._hr, rindex.find(self._rid), -1)
+        ent_of_r[ro] = n_p + n_vo + np.arange(len(ro))
         heir = np.where(e_v >= 0, ent_of_v[e_v], np.where(e_r >= 0, ent_of_r[e_r], -1))
         cand = np.flatnonzero(heir >= 0)
         cand = cand[np.argsort(self._fid[cand], kind='stable')]           # oldest id first
@@ -279,64 +285,68 @@ class OnlineFusion:
         inherit = np.full(k, -1, np.int64)
         inherit[heirs] = cand[first]
         born = inherit < 0
-        fid = np.zeros(k, np.uint64)
+        n_born = int(born.sum())
+        fid = np.empty(k, np.uint64)
         fid[~born] = self._fid[inherit[~born]]
-        fid[born] = np.arange(self._next_id, self._next_id + int(born.sum()), dtype=np.uint64)
-        self._next_id += int(born.sum())
+        fid[born] = np.arange(self._next_id, self._next_id + n_born, dtype=np.uint64)
+        self._next_id += n_born
         chosen = np.zeros(len(self._fid), bool)
         chosen[inherit[~born]] = True
         deaths = self._fid[~chosen]
 
-        # --- 4. fused state of the pairs (Kalman filter), pass-through for the others
-        zv = np.concatenate([veh.position[:, :2], veh.velocity], axis=1)   # (Nv, 4)
-        zr = np.concatenate([road.position[:, :2], road.velocity], axis=1)  # (Nr, 4)
-        x = np.concatenate([zv[pv], zv[vo], zr[ro]]) if k else np.zeros((0, 4))
-        P = np.concatenate([cov_v[pv], cov_v[vo], cov_r[ro]]) if k else np.zeros((0, 4, 4))
-        if n_p and cfg.online.temporal_filter:
-            old = inherit[:n_p] >= 0
-            e = inherit[:n_p][old]
-            xp, Pp = x[:n_p].copy(), P[:n_p].copy()                  # new pairs start from z_v
-            xp[old], Pp[old] = predict_cv(self._x[e], self._P[e], stamp - self._t[e],
-                                          cfg.noise.process_accel_std)
-            xp, Pp = update_masked(xp, Pp, zv[pv], cov_v[pv], None, old)
-            x[:n_p], P[:n_p] = update(xp, Pp, zr[pr], cov_r[pr], None)
-        elif n_p:                                   # track-to-track: vehicle estimate as prior
-            x[:n_p], P[:n_p] = update(x[:n_p], P[:n_p], zr[pr], cov_r[pr], None)
-
-        # --- 5. output
-        both = TrackBatch.concatenate([veh, road]) if nr else veh
-        idx = np.concatenate([pv, vo, nv + ro]).astype(np.int64)
-        out = both.take(idx)
+        # --- 4. output rows (pairs, vehicle-only, roadside-only) and the pairs' fused state
+        both = TrackBatch.concatenate([veh, road]) if nr and nv else (veh if nv else road)
+        out = both.take(np.concatenate([src_v, (nv + ro) if nv else ro]))
         out.ids = fid
-        out.position = out.position.copy()
-        out.position[:, :2] = x[:, :2]
-        out.velocity = x[:, 2:].copy()
-        out.covariance = P
-        if n_p:                             # a pair whose vehicle type is UNKNOWN takes the roadside's
-            unk = out.obj_type[:n_p] == 0
-            out.obj_type[:n_p][unk] = road.obj_type[pr][unk]
-        src = np.concatenate([np.full(n_p, SOURCE_FUSED, np.uint8),
-                              np.full(len(vo), SOURCE_VEHICLE, np.uint8),
-                              np.full(len(ro), SOURCE_ROADSIDE, np.uint8)])
-        has_v = np.concatenate([np.ones(n_p + len(vo), bool), np.zeros(len(ro), bool)])
-        has_r = np.concatenate([np.ones(n_p, bool), np.zeros(len(vo), bool), np.ones(len(ro), bool)])
+        cov = np.concatenate([cov_v[src_v], cov_r[ro]])                    # (K, 4, 4)
+        if n_p:
+            zv = np.concatenate([veh.position[pv, :2], veh.velocity[pv]], axis=1)
+            zr = np.concatenate([road.position[pr, :2], road.velocity[pr]], axis=1)
+            Pv, Rr = _rows(cov_v, pv), _rows(cov_r, pr)
+            if cfg.online.temporal_filter:       # CV filter across frames, new pairs start at z_v
+                old = inherit[:n_p] >= 0
+                e = inherit[:n_p][old]
+                x, P = zv.copy(), np.array(Pv)
+                x[old], P[old] = predict_cv(self._x[e], self._P[e], stamp - self._t[e],
+                                            cfg.noise.process_accel_std)
+                x, P = update_masked(x, P, zv, np.ascontiguousarray(Pv), None, old)
+                x, P = update(x, P, zr, np.ascontiguousarray(Rr), None)
+            else:                                # track-to-track: vehicle estimate as the prior
+                x, P = update(zv, Pv, zr, Rr, None)
+            out.position[:n_p, :2] = x[:, :2]
+            out.velocity[:n_p] = x[:, 2:]
+            cov[:n_p] = P
+            unk = out.obj_type[:n_p] == 0        # vehicle type UNKNOWN -> the roadside's type
+            if unk.any():
+                out.obj_type[:n_p][unk] = road.obj_type[pr][unk]
+        out.covariance = cov
+        if cfg.online.temporal_filter:           # filter state: fused for pairs, else measured
+            self._x = np.concatenate([out.position[:, :2], out.velocity], axis=1)
+            self._P = cov
+        src = np.full(k, SOURCE_FUSED, np.uint8)
+        src[n_p:n_p + n_vo] = SOURCE_VEHICLE
+        src[n_p + n_vo:] = SOURCE_ROADSIDE
+        has_v = src != SOURCE_ROADSIDE
+        has_r = src != SOURCE_VEHICLE
         vid = np.zeros(k, np.uint64)
-        vid[has_v] = veh.ids[np.concatenate([pv, vo])] if nv else vid[has_v]
+        vid[:n_p + n_vo] = veh.ids[src_v]
         rid = np.zeros(k, np.uint64)
-        rid[has_r] = road.ids[np.concatenate([pr, ro])] if nr else rid[has_r]
+        rid[:n_p] = road.ids[pr]
+        rid[n_p + n_vo:] = road.ids[ro]
         n_trunc = max(0, k - cfg.caps.max_fused_tracks)
-        if n_trunc:
+        if n_trunc:                              # keep pairs first, then vehicle, then roadside
             sl = slice(0, cfg.caps.max_fused_tracks)
-            out, src, vid, has_v, rid, has_r = (out.take(sl), src[sl], vid[sl], has_v[sl],
-                                                rid[sl], has_r[sl])
             deaths = np.concatenate([deaths, fid[sl.stop:]])
-            x, P, fid = x[sl], P[sl], fid[sl]
-            born = born[sl]
+            out, src, vid, has_v, rid, has_r, fid, born = (
+                out.take(sl), src[sl], vid[sl], has_v[sl], rid[sl], has_r[sl], fid[sl], born[sl])
+            if cfg.online.temporal_filter:
+                self._x, self._P = self._x[sl], self._P[sl]
 
-        # --- 6. state for the next frame
+        # --- 5. state for the next frame
         self._fid, self._vid, self._hv, self._rid, self._hr = fid, vid, has_v, rid, has_r
-        self._x, self._P, self._t = x, P, np.full(len(fid), stamp)
-        road_silent = self.status(stamp)['roadside_silent']
+        self._t = np.full(len(fid), stamp)
+        road_silent = not (self._road_stamp is not None
+                           and abs(stamp - self._road_stamp) <= cfg.online.roadside_silent_after)
         return FusedFrame(stamp=stamp, tracks=out, source=src, vehicle_id=vid, has_vehicle=has_v,
                           roadside_id=rid, has_roadside=has_r, roadside_age=float(age),
                           roadside_used=used, roadside_silent=road_silent,

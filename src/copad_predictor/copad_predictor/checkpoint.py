@@ -65,7 +65,11 @@ def load_model(path: str | Path, map_location='cpu',
     """(model in eval mode, its config, the raw checkpoint)."""
     ckpt, cfg = load_checkpoint(path, map_location, expected_config)
     model = CoPAD(cfg)
-    result = model.load_state_dict(ckpt['state_dict'], strict=False)
+    try:
+        result = model.load_state_dict(ckpt['state_dict'], strict=False)
+    except RuntimeError as e:        # shape mismatches
+        raise ConfigMismatchError(f'{path}: weights do not fit the network of its config: '
+                                  f'{str(e).splitlines()[-1].strip()}', ['state_dict']) from None
     if result.missing_keys or result.unexpected_keys:
         names = sorted({k.split('.')[0] for k in result.missing_keys + result.unexpected_keys})
         raise ConfigMismatchError(

@@ -109,6 +109,15 @@ def simulate_run(task: RunTask, cfg: GenerateConfig) -> list[Scene]:
     return scenes
 
 
+def plan_round(windows: int, windows_per_run: int, n_junctions: int) -> list[int]:
+    """Windows per run for one round: at most ``windows_per_run`` each, and spread over at least
+    as many runs as there are junctions (when there are that many windows), so that even small
+    datasets cover every junction. Sizes differ by at most one."""
+    n_runs = max(math.ceil(windows / windows_per_run), min(n_junctions, windows))
+    base, extra = divmod(windows, n_runs)
+    return [base + (1 if k < extra else 0) for k in range(n_runs)]
+
+
 def _worker(args):
     task, cfg = args
     return task, simulate_run(task, cfg)
@@ -136,11 +145,9 @@ def iter_scenes(cfg: GenerateConfig, counts: dict[str, int], workers: int = 1,
                 # for ~25 % spare windows because some are skipped.
                 want = need - got + max(1, math.ceil(0.25 * (need - got)))
                 tasks = []
-                while want > 0:
-                    n = min(cfg.windows_per_run, want)
+                for n in plan_round(want, cfg.windows_per_run, len(cfg.junctions)):
                     tasks.append(RunTask(split, run_index, n))
                     run_index += 1
-                    want -= n
                 results = (pool.imap(_worker, [(t, cfg) for t in tasks]) if pool
                            else map(_worker, [(t, cfg) for t in tasks]))
                 got_before = got

@@ -131,6 +131,15 @@ class RosTestNode:
                                      f'(wanted {count}, have {publisher.get_subscription_count()})')
             time.sleep(0.02)
 
+    def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 10.0) -> None:
+        """Block until ``topic`` has ``count`` publishers in the graph (the node under test is up)."""
+        deadline = time.monotonic() + timeout
+        while self.node.count_publishers(topic) < count:
+            if time.monotonic() > deadline:
+                raise CollectTimeout(f'no publisher on {topic} after {timeout:.1f} s (wanted '
+                                     f'{count}, have {self.node.count_publishers(topic)})')
+            time.sleep(0.02)
+
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5)

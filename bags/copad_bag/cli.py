@@ -1,0 +1,207 @@
+"""copad-bag: V2X-Seq-TFD scenes -> rosbag2, replay with /clock, record. See bags/README.md.
+
+    copad-bag convert DATASET_DIR -o OUT [--split val] [--scenes ID ...] [--infra-latency S]
+                      [--storage mcap|sqlite3] [--scene-gap S] [--force]
+    copad-bag play BAG... [--rate R] [--loop] [--start S] [--topics T ...] [--clock [HZ]]
+    copad-bag record TOPIC... -o OUT [--duration S] [--type TOPIC=pkg/msg/Type ...]
+    copad-bag info BAG
+
+ROS arguments go after ``--ros-args`` (e.g. ``--ros-args -p use_sim_time:=true`` for record).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+EPILOG = 'Topics, QoS, stamps vs bag time, scene boundaries and loops: see bags/README.md.'
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f'must be > 0: {text!r}')
+    return v
+
+
+def _non_negative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f'must be >= 0: {text!r}')
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='copad-bag', description=__doc__.split('\n\n')[0],
+                                epilog=EPILOG)
+    sub = p.add_subparsers(dest='command', required=True, metavar='COMMAND')
+
+    c = sub.add_parser('convert', help='dataset scenes -> one rosbag2', epilog=EPILOG,
+                       description='Convert V2X-Seq-TFD scenes (real or synthesized) into ONE '
+                                   'rosbag2 with /v2x/* topics and /clock. The bag is written '
+                                   'under a temporary name and renamed to OUT when complete.')
+    c.add_argument('dataset', metavar='DATASET_DIR', help='the V2X-Seq-TFD folder')
+    c.add_argument('-o', '--out', required=True, metavar='OUT', help='bag folder to create')
+    c.add_argument('--split', default='val', help='dataset split (default: val)')
+    c.add_argument('--scenes', nargs='+', metavar='ID',
+                   help='scene ids, in this order (default: all scenes of the split, sorted)')
+    c.add_argument('--infra-latency', type=_non_negative, default=0.0, metavar='S',
+                   help='V2X latency [s]: roadside frames are written this much later in bag time '
+                        'than their header stamp (default: 0)')
+    c.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                   help='rosbag2 storage (default: mcap)')
+    c.add_argument('--scene-gap', type=_non_negative, default=0.5, metavar='S',
+                   help='bag time between the last message of a scene and the first of the next '
+                        '(default: 0.5)')
+    c.add_argument('--frame-id', default='map', help="header.frame_id (default: 'map')")
+    c.add_argument('--strict', action='store_true',
+                   help='conflicting duplicate rows are an error instead of a repair')
+    c.add_argument('--force', action='store_true', help='replace OUT if it is an existing bag')
+    c.add_argument('--no-progress', action='store_true', help='no progress bar')
+    c.add_argument('-v', '--verbose', action='store_true', help='log every dataset repair')
+
+    pl = sub.add_parser('play', help='publish the messages of bags on schedule', epilog=EPILOG,
+                        description='Publish the recorded serialized messages with rclpy at '
+                                    'their bag times (absolute deadlines from a monotonic start), '
+                                    'with the recorded QoS. Ctrl-C / SIGTERM stop cleanly.')
+    pl.add_argument('bags', nargs='+', metavar='BAG', help='bag folders (or .mcap/.db3 files); '
+                                                           'several are merged by bag time')
+    pl.add_argument('--rate', type=_positive, default=1.0, metavar='R',
+                    help='playback speed factor (default: 1)')
+    pl.add_argument('--loop', action='store_true',
+                    help='restart at the end (stamps repeat: subscribers see a backwards jump)')
+    pl.add_argument('--loops', type=int, default=None, metavar='N',
+                    help='with --loop: stop after N passes')
+    pl.add_argument('--start', type=_non_negative, default=0.0, metavar='S',
+                    help='skip the first S seconds of bag time (latched topics still get their '
+                         'last message before S)')
+    pl.add_argument('--duration', type=_positive, default=None, metavar='S',
+                    help='play at most S seconds of bag time per pass')
+    pl.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics')
+    pl.add_argument('--clock', nargs='?', const=10.0, default=None, type=_positive, metavar='HZ',
+                    help='generate /clock from the bag time at HZ per wall second (default 10) '
+                         'instead of playing the bag\'s /clock topic')
+    pl.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
+                    help='before playing, wait until every publisher has N subscribers')
+    pl.add_argument('--wait-timeout', type=_non_negative, default=10.0, metavar='S',
+                    help='give up waiting for subscribers after S seconds (default: 10)')
+    pl.add_argument('--delay', type=_non_negative, default=0.0, metavar='S',
+                    help='sleep S seconds after creating the publishers')
+    pl.add_argument('--summary-json', metavar='FILE', help='also write the summary as JSON')
+    pl.add_argument('--progress', action='store_true', help='show a progress bar')
+
+    r = sub.add_parser('record', help='record topics into a bag', epilog=EPILOG,
+                       description='Record topics with raw subscriptions into a rosbag2 (bag '
+                                   'time = receive time). Stops on Ctrl-C / SIGTERM / --duration; '
+                                   'the bag appears at OUT only when complete.')
+    r.add_argument('topics', nargs='+', metavar='TOPIC', help='topics to record')
+    r.add_argument('-o', '--out', required=True, metavar='OUT', help='bag folder to create')
+    r.add_argument('--duration', type=_positive, default=None, metavar='S',
+                   help='stop after S seconds')
+    r.add_argument('--type', dest='types', action='append', default=[],
+                   metavar='TOPIC=pkg/msg/Type',
+                   help='type of a topic (otherwise discovered from the ROS graph); repeatable')
+    r.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                   help='rosbag2 storage (default: mcap)')
+    r.add_argument('--force', action='store_true', help='replace OUT if it is an existing bag')
+
+    i = sub.add_parser('info', help='topics, counts, times and scenes of a bag', epilog=EPILOG)
+    i.add_argument('bag', metavar='BAG')
+    return p
+
+
+def _split_ros_args(argv):
+    if '--ros-args' in argv:
+        k = argv.index('--ros-args')
+        return argv[:k], argv[k:]
+    return argv, []
+
+
+def _convert(a) -> int:
+    from copad_dataset.errors import RepairReport
+    from .convert import convert_dataset
+    if not a.verbose:
+        logging.getLogger('copad_dataset').setLevel(logging.ERROR)
+    report = RepairReport()
+    res = convert_dataset(a.dataset, a.out, split=a.split, scene_ids=a.scenes,
+                          infra_latency_s=a.infra_latency, storage=a.storage, force=a.force,
+                          scene_gap_s=a.scene_gap, frame_id=a.frame_id,
+                          progress=not a.no_progress, strict=a.strict, report=report)
+    print(f'wrote {res.out}: {len(res.scenes)} scene(s), {res.messages} messages '
+          f'in {res.elapsed_s:.2f} s ({len(res.scenes) / max(res.elapsed_s, 1e-9):.1f} scenes/s)')
+    for topic, n in res.counts.items():
+        print(f'  {topic}: {n}')
+    print(f'dataset repairs: {report.summary()}')
+    return 0
+
+
+def _play(a, ros_args) -> int:
+    from .player import PlayOptions, play
+    opt = PlayOptions(rate=a.rate, loop=a.loop, start_s=a.start, duration_s=a.duration,
+                      topics=a.topics, clock_hz=a.clock, wait_for_subscribers=a.wait_for_subscribers,
+                      wait_timeout_s=a.wait_timeout, delay_s=a.delay, max_loops=a.loops,
+                      progress=a.progress, ros_args=ros_args)
+    play(a.bags, opt, summary_json=a.summary_json)
+    return 0
+
+
+def _record(a, ros_args) -> int:
+    from .recorder import RecordOptions, parse_types, record
+    try:
+        types = parse_types(a.types)
+    except ValueError as e:
+        raise SystemExit(f'copad-bag record: error: {e}') from None
+    record(a.topics, a.out, RecordOptions(storage=a.storage, force=a.force,
+                                          duration_s=a.duration, types=types, ros_args=ros_args))
+    return 0
+
+
+def _info(a) -> int:
+    from copad_msgs_py.dataset import ns_to_seconds
+    from .reader import Bag
+    with Bag(a.bag) as bag:
+        print(f'{bag.path}: {bag.message_count} messages, bag time '
+              f'{ns_to_seconds(bag.start_ns):.3f} .. {ns_to_seconds(bag.end_ns):.3f} s')
+        for name, meta in sorted(bag.topics.items()):
+            qos = ', '.join(f'{q.reliability.name.lower()}/{q.durability.name.lower()}/'
+                            f'depth {q.depth}' for q in meta.qos) or 'no QoS recorded'
+            print(f'  {name} [{meta.msgtype}] {meta.count} msgs ({qos})')
+        for s in bag.scenes():
+            print(f'  scene {s["scene_id"]} ({s["split"]}, {s["map_id"]}): bag '
+                  f'{ns_to_seconds(s["bag_start_ns"]):.3f} .. {ns_to_seconds(s["bag_end_ns"]):.3f}'
+                  f', stamps {ns_to_seconds(s["stamp_start_ns"]):.3f} .. '
+                  f'{ns_to_seconds(s["stamp_end_ns"]):.3f}')
+    return 0
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    own, ros_args = _split_ros_args(argv)
+    a = build_parser().parse_args(own)
+    from copad_dataset.errors import DatasetError
+
+    from .bagio import BagError
+    try:
+        if a.command == 'convert':
+            return _convert(a)
+        if a.command == 'play':
+            return _play(a, ros_args)
+        if a.command == 'record':
+            return _record(a, ros_args)
+        return _info(a)
+    except (BagError, DatasetError) as e:
+        print(f'copad-bag {a.command}: error: {e}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f'copad-bag {a.command}: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

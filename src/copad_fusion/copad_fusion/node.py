@@ -1,0 +1,273 @@
+"""copad_fusion node: vehicle + roadside TrackArrays -> fused TrackArray at the vehicle rate.
+
+Subscribes ``/v2x/vehicle/tracks`` and ``/v2x/infrastructure/tracks`` (and ``/v2x/map``, latched,
+for the plausibility bounds of untrusted roadside data); publishes ``/v2x/fused/tracks`` and
+``/diagnostics``. All fusion logic is :class:`copad_fusion.online.OnlineFusion`; this node only
+converts messages, holds parameters and reports.
+
+Parameters: every field of :class:`copad_fusion.config.FusionConfig` under its dotted name (e.g.
+``gate.max_distance``), loadable from ``config/fusion.yaml``, plus the node's own below.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from copad_fusion.config import FusionConfig
+from copad_fusion.online import FusedFrame, OnlineFusion
+from copad_fusion.tracks import TrackBatch
+from copad_msgs.msg import LaneMap, TrackArray
+from copad_msgs_py import convert
+from copad_msgs_py.arrays import NO_TRACK, TrackArrays
+from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.stats import LatencyStats, RateMeter
+
+#: Input tracks: reliable with a short queue; a late frame is worth less than the newest one.
+TRACKS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST)
+MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+NS = 1e9
+
+
+def to_batch(a: TrackArrays) -> TrackBatch:
+    """TrackArrays (message numpy form) -> the core's TrackBatch."""
+    return TrackBatch(ids=a.id, obj_type=a.type, sub_type=a.sub_type, position=a.position,
+                      heading=a.heading, velocity=a.velocity[:, :2].copy(), size=a.size,
+                      covariance=a.covariance, tag=a.tag, agent_index=a.agent_index)
+
+
+def from_frame(frame: FusedFrame, stamp_ns: int, frame_id: str) -> TrackArrays:
+    """The core's FusedFrame -> TrackArrays with provenance (NO_TRACK where a side is absent)."""
+    t = frame.tracks
+    a = TrackArrays.empty(len(t), stamp_ns=stamp_ns, frame_id=frame_id)
+    a.id[:], a.source[:], a.type[:], a.sub_type[:] = t.ids, frame.source, t.obj_type, t.sub_type
+    a.tag[:], a.agent_index[:] = t.tag, t.agent_index
+    a.position[:], a.heading[:], a.velocity[:, :2], a.size[:] = t.position, t.heading, \
+        t.velocity, t.size
+    a.covariance[:] = t.covariance
+    a.vehicle_track_id[:] = np.where(frame.has_vehicle, frame.vehicle_id, NO_TRACK)
+    a.roadside_track_id[:] = np.where(frame.has_roadside, frame.roadside_id, NO_TRACK)
+    return a
+
+
+class FusionNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('copad_fusion', **kwargs)
+        defaults = FusionConfig().to_ros_params()   # overridden by --params-file fusion.yaml
+        values = {}
+        for name, default in defaults.items():
+            values[name] = self.declare_parameter(
+                name, default, ParameterDescriptor(description=f'FusionConfig.{name}',
+                                                   read_only=True)).value
+        self.config = FusionConfig.from_ros_params(values)
+        p = self.declare_parameter
+        self.frame_id = p('frame_id', 'map', ParameterDescriptor(
+            description='world frame expected on input and used on output')).value
+        self.max_rate_hz = p('max_vehicle_rate_hz', 50.0, ParameterDescriptor(
+            description='vehicle frames arriving faster than this are dropped (flood guard)')).value
+        self.max_future_s = p('max_future_stamp_s', 5.0, ParameterDescriptor(
+            description='frames stamped this far ahead of the newest one are dropped [s]')).value
+        period = p('diagnostics_period_s', 1.0, ParameterDescriptor(
+            description='diagnostics period [s]', read_only=True)).value
+        self.add_on_set_parameters_callback(self._on_set)
+
+        self.fusion = OnlineFusion(self.config)
+        self.counts = dict(vehicle_frames=0, roadside_frames=0, fused_frames=0,
+                           dropped_messages=0, dropped_tracks=0, repaired_tracks=0,
+                           rate_limited=0, resets=0, truncated=0)
+        self.reasons: dict[str, int] = {}
+        self.last_problem = ''
+        self.rates = {'vehicle': RateMeter(), 'roadside': RateMeter()}
+        self.latency = LatencyStats()
+        self.matched_fraction = float('nan')
+        self.last_frame: FusedFrame | None = None
+        self._last_vehicle_wall = 0.0
+        self._newest_ns = {'vehicle': None, 'roadside': None}
+
+        self.pub = self.create_publisher(TrackArray, '/v2x/fused/tracks', TRACKS_QOS)
+        self.diag = DiagnosticsPublisher(self)
+        self.create_subscription(TrackArray, '/v2x/vehicle/tracks', self._on_vehicle, TRACKS_QOS)
+        self.create_subscription(TrackArray, '/v2x/infrastructure/tracks', self._on_roadside,
+                                 TRACKS_QOS)
+        self.create_subscription(LaneMap, '/v2x/map', self._on_map, MAP_QOS)
+        self.create_timer(period, self._publish_diagnostics)
+
+    def _on_set(self, params):
+        for prm in params:
+            if prm.name == 'max_vehicle_rate_hz':
+                self.max_rate_hz = prm.value
+            elif prm.name == 'frame_id':
+                self.frame_id = prm.value
+        return SetParametersResult(successful=True)
+
+    # ----------------------------------------------------------------- inputs
+    def _problem(self, text: str, reason: str) -> None:
+        self.last_problem = text
+        self.reasons[reason] = self.reasons.get(reason, 0) + 1
+        self.get_logger().warn(text, throttle_duration_sec=2.0)
+
+    def _convert(self, msg, source: str) -> TrackArrays | None:
+        try:
+            a = convert.track_array_to_arrays(msg, strict=False)
+        except Exception as exc:  # noqa: BLE001 - a malformed message must not stop the node
+            self.counts['dropped_messages'] += 1
+            self._problem(f'{source}: dropped malformed message: {exc}', 'malformed')
+            return None
+        if a.frame_id != self.frame_id:
+            self.counts['dropped_messages'] += 1
+            self._problem(f'{source}: dropped message in frame {a.frame_id!r} (expected '
+                          f'{self.frame_id!r})', 'wrong_frame_id')
+            return None
+        newest = self._newest_ns[source]
+        if newest is not None and a.stamp_ns > newest + self.max_future_s * NS:
+            self.counts['dropped_messages'] += 1
+            self._problem(f'{source}: dropped message stamped {(a.stamp_ns - newest) / NS:.1f} s '
+                          'in the future', 'future_stamp')
+            return None
+        self._newest_ns[source] = a.stamp_ns if newest is None or a.stamp_ns > newest or \
+            a.stamp_ns < newest - NS * 1e-3 else newest
+        return a
+
+    def _count_report(self, rep) -> None:
+        if rep is None:
+            return
+        self.counts['dropped_tracks'] += rep.n_dropped
+        self.counts['repaired_tracks'] += rep.n_repaired
+        for k, v in {**rep.dropped, **rep.repaired}.items():
+            if v:
+                self.reasons[k] = self.reasons.get(k, 0) + v
+        if not rep.ok:
+            self.last_problem = f'{rep.source}: ' + ', '.join(
+                f'{k}={v}' for k, v in {**rep.dropped, **rep.repaired}.items() if v)
+
+    def _on_roadside(self, msg: TrackArray) -> None:
+        a = self._convert(msg, 'roadside')
+        if a is None:
+            return
+        self.rates['roadside'].tick()
+        self.counts['roadside_frames'] += 1
+        try:
+            self._count_report(self.fusion.update_roadside(a.stamp_ns / NS, to_batch(a)))
+            # The vehicle side may be silent: keep publishing what the roadside sees.
+            frame = self.fusion.tick(a.stamp_ns / NS)
+        except Exception as exc:  # noqa: BLE001
+            self._problem(f'fusion core failed on a roadside frame ({type(exc).__name__}: {exc}); '
+                          'state reset', 'internal_error')
+            self.fusion.reset()
+            return
+        if frame is not None:
+            self._publish(frame, a.stamp_ns, time.monotonic_ns())
+
+    def _on_vehicle(self, msg: TrackArray) -> None:
+        received = time.monotonic_ns()
+        now = time.monotonic()
+        if self.max_rate_hz > 0 and now - self._last_vehicle_wall < 1.0 / self.max_rate_hz:
+            self.counts['rate_limited'] += 1
+            self.reasons['rate_limited'] = self.reasons.get('rate_limited', 0) + 1
+            return
+        a = self._convert(msg, 'vehicle')
+        if a is None:
+            return
+        self._last_vehicle_wall = now
+        self.rates['vehicle'].tick()
+        self.counts['vehicle_frames'] += 1
+        try:
+            frame = self.fusion.update_vehicle(a.stamp_ns / NS, to_batch(a))
+        except Exception as exc:  # noqa: BLE001 - keep serving: pass the vehicle tracks through
+            self.counts['resets'] += 1
+            self._problem(f'fusion core failed ({type(exc).__name__}: {exc}); state reset, vehicle '
+                          'tracks passed through', 'internal_error')
+            self.fusion.reset()
+            self._publish_passthrough(a, received)
+            return
+        self._count_report(frame.vehicle_report)
+        if frame.reset:
+            self.counts['resets'] += 1
+            self.get_logger().info('vehicle stamps went backwards: fusion state reset')
+        self._publish(frame, a.stamp_ns, received)
+
+    def _publish(self, frame: FusedFrame, stamp_ns: int, received: int) -> None:
+        self.counts['truncated'] += frame.n_truncated
+        self.pub.publish(convert.arrays_to_track_array(from_frame(frame, stamp_ns, self.frame_id),
+                                                       strict=False))
+        self.latency.add((time.monotonic_ns() - received) / NS)
+        self.counts['fused_frames'] += 1
+        if frame.has_vehicle.any():
+            self.matched_fraction = float((frame.has_vehicle & frame.has_roadside).sum()
+                                          / max(frame.has_vehicle.sum(), 1))
+        self.last_frame = frame
+
+    def _publish_passthrough(self, a: TrackArrays, received: int) -> None:
+        out = a.take(np.arange(len(a)))
+        out.vehicle_track_id[:] = a.id
+        out.roadside_track_id[:] = NO_TRACK
+        self.pub.publish(convert.arrays_to_track_array(out, strict=False))
+        self.latency.add((time.monotonic_ns() - received) / NS)
+        self.counts['fused_frames'] += 1
+
+    def _on_map(self, msg: LaneMap) -> None:
+        try:
+            from copad_dataset.scene import HDMap
+
+            from copad_fusion.validation import map_bounds
+            lanes = convert.lane_map_to_lanes(msg)
+            hd_map = HDMap(map_id=msg.map_id, lanes={lane.lane_id: lane for lane in lanes})
+            self.fusion.bounds = map_bounds(hd_map, self.config.plausibility.map_margin)
+        except Exception as exc:  # noqa: BLE001
+            self._problem(f'ignored map message: {exc}', 'bad_map')
+
+    # ----------------------------------------------------------------- diagnostics
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        statuses = []
+        silent = {}
+        for source, meter in self.rates.items():
+            age = meter.age(now)
+            silent[source] = age > (self.config.online.roadside_silent_after if source == 'roadside'
+                                    else self.config.online.vehicle_silent_after)
+            statuses.append(self.diag.status(
+                f'copad_fusion: {source} input', WARN if silent[source] else OK,
+                'silent' if silent[source] else 'ok',
+                {'rate_hz': meter.rate(now), 'age_s': age if np.isfinite(age) else -1.0,
+                 'frames': self.counts[f'{source}_frames']}, hardware_id='copad_fusion'))
+        degraded = [s for s, v in silent.items() if v]
+        level = ERROR if len(degraded) == 2 else WARN if degraded else OK
+        message = ('degraded: ' + ' and '.join(f'{s} silent' for s in degraded)) if degraded \
+            else 'ok'
+        lat = self.latency.summary_ms()
+        values = dict(degraded_mode=bool(degraded), roadside_silent=silent['roadside'],
+                      vehicle_silent=silent['vehicle'], matched_fraction=self.matched_fraction,
+                      fused_tracks=len(self.last_frame) if self.last_frame is not None else 0,
+                      latency_p50_ms=lat['p50_ms'], latency_p99_ms=lat['p99_ms'],
+                      last_problem=self.last_problem, **self.counts,
+                      **{f'reason.{k}': v for k, v in sorted(self.reasons.items())})
+        statuses.append(self.diag.status('copad_fusion: fusion', level, message, values,
+                                         hardware_id='copad_fusion'))
+        self.diag.publish(statuses)
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = FusionNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,77 @@
+"""torch Datasets of preprocessed scenes (read with copad_dataset, cached on disk)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch.utils.data import Dataset
+
+from ..config import CoPADConfig
+from .cache import SampleCache, cache_key, default_cache_dir
+from .preprocess import scene_to_sample
+
+
+class SceneDataset(Dataset):
+    """Scenes of one split under ``root`` (the V2X-Seq-TFD folder) as samples.
+
+    ``cache_dir=None`` uses :func:`default_cache_dir`; ``cache_dir=False`` disables the cache.
+    ``stats`` counts cache hits / misses of this process.
+    """
+
+    def __init__(self, root: str | Path, split: str, cfg: CoPADConfig,
+                 cache_dir: str | Path | None | bool = None, scene_ids: list[str] | None = None,
+                 max_scenes: int | None = None):
+        from copad_dataset.layout import list_scenes
+        self.root, self.split, self.cfg = Path(root), split, cfg
+        ids = list(scene_ids) if scene_ids is not None else list_scenes(root, split)
+        self.scene_ids = ids[:max_scenes] if max_scenes else ids
+        self.cache = None if cache_dir is False else SampleCache(
+            default_cache_dir() if cache_dir in (None, True) else cache_dir)
+        self.stats = {'hits': 0, 'misses': 0}
+
+    def __len__(self) -> int:
+        return len(self.scene_ids)
+
+    def load_scene(self, scene_id: str):
+        from copad_dataset.reader import read_scene
+        return read_scene(self.root, self.split, scene_id)
+
+    def __getitem__(self, i: int) -> dict:
+        sid = self.scene_ids[i]
+        key = None
+        if self.cache is not None:
+            key = cache_key(self.root, self.split, sid, self.cfg)
+            hit = self.cache.get(key, sid)
+            if hit is not None:
+                self.stats['hits'] += 1
+                return hit
+        sample = scene_to_sample(self.load_scene(sid), self.cfg)
+        self.stats['misses'] += 1
+        if self.cache is not None:
+            self.cache.put(key, sample, sid)
+        return sample
+
+
+class SampleListDataset(Dataset):
+    """In-memory samples (tests, benchmarks)."""
+
+    def __init__(self, samples: list[dict]):
+        self.samples = list(samples)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i: int) -> dict:
+        return self.samples[i]
+
+
+def has_split(root: str | Path, split: str) -> bool:
+    from copad_dataset.layout import view_dir
+    d = view_dir(root, 'vehicle', split)
+    return d.is_dir() and any(d.glob('*.csv'))
+
+
+def describe(sample: dict) -> str:
+    m = sample.get('meta', {})
+    return (f"{m.get('scene_id')}: {m.get('num_agents')} agents, {m.get('num_lanes')} lane vectors, "
+            f"{int(torch.as_tensor(sample['predict_mask']).sum())} predicted")

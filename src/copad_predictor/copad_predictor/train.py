@@ -1,0 +1,280 @@
+"""copad-train: train CoPAD on the V2X-Seq-TFD layout.
+
+    copad-train --data DIR --out RUN [--config YAML] [--set key=value ...] [--epochs N]
+                [--seed S] [--max-train-scenes N] [--max-val-scenes N] [--resume]
+                [--time-budget-min M] [--cache-dir D]
+
+AdamW (lr 3e-4, weight decay 1e-4), cosine annealing over the epochs, gradient clipping. Every
+epoch: ``RUN/last.pt`` (model + optimizer + scheduler + progress), ``RUN/best.pt`` (lowest val
+minFDE on the TARGET_AGENT), one row of ``RUN/metrics.csv``; ``RUN/config.yaml`` holds the config.
+``--resume`` continues from ``RUN/last.pt``, including a run stopped in the middle of an epoch by
+``--time-budget-min`` (the rest of that epoch is trained with the same sample order).
+
+Distributed: run under ``torchrun --nproc_per_node P -m copad_predictor.train ...``; gloo on
+CPU, NCCL on CUDA, a DistributedSampler per rank, validation sums all-reduced, only rank 0 writes.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader, Sampler
+from torch.utils.data.distributed import DistributedSampler
+
+from .checkpoint import load_checkpoint, save_checkpoint
+from .config import ConfigMismatchError, CoPADConfig
+from .data.batch import collate
+from .evaluate import evaluate_model
+from .loss import copad_loss
+from .model import CoPAD, count_parameters
+
+CSV_FIELDS = ('epoch', 'train_loss', 'train_reg', 'train_cls', 'train_anchor', 'lr',
+              'val_minADE', 'val_minFDE', 'val_MR', 'val_all_minADE', 'val_all_minFDE',
+              'val_all_MR', 'val_count', 'epoch_time_s', 'train_scenes_per_s', 'complete')
+
+
+class SkipSampler(Sampler):
+    """The indices of ``sampler`` without the first ``skip`` (to resume inside an epoch)."""
+
+    def __init__(self, sampler, skip: int):
+        self.sampler, self.skip = sampler, skip
+
+    def __iter__(self):
+        for i, idx in enumerate(self.sampler):
+            if i >= self.skip:
+                yield idx
+
+    def __len__(self):
+        return max(0, len(self.sampler) - self.skip)
+
+
+def _dist_info():
+    world = int(os.environ.get('WORLD_SIZE', '1'))
+    rank = int(os.environ.get('RANK', '0'))
+    local = int(os.environ.get('LOCAL_RANK', '0'))
+    return world, rank, local
+
+
+def setup_distributed():
+    """(world, rank, device). Initialises the process group when WORLD_SIZE > 1."""
+    world, rank, local = _dist_info()
+    if torch.cuda.is_available():
+        device = torch.device('cuda', local)
+        torch.cuda.set_device(device)
+    else:
+        device = torch.device('cpu')
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend='nccl' if device.type == 'cuda' else 'gloo')
+    return world, rank, device
+
+
+def build_config(args, resume_ckpt: dict | None) -> CoPADConfig:
+    cfg = CoPADConfig.load_yaml(args.config) if args.config else CoPADConfig()
+    if args.set:
+        cfg = cfg.with_overrides(args.set)
+    if args.epochs is not None:
+        cfg = cfg.replace(epochs=args.epochs)
+    if resume_ckpt is not None:
+        stored = CoPADConfig.from_dict(resume_ckpt['config'])
+        asked = args.config or args.set
+        if asked:
+            diff = [k for k in stored.diff(cfg) if k != 'epochs']
+            if diff:
+                raise ConfigMismatchError(
+                    '--resume with a config that differs from the run\'s in: ' + ', '.join(
+                        f'{k} (run {getattr(stored, k)!r}, asked {getattr(cfg, k)!r})'
+                        for k in diff), diff)
+        cfg = stored.replace(epochs=cfg.epochs if args.epochs is not None else stored.epochs)
+    return cfg
+
+
+def train(args) -> dict:
+    world, rank, device = setup_distributed()
+    is_main = rank == 0
+    out = Path(args.out)
+    last = out / 'last.pt'
+    resume_ckpt = None
+    if args.resume and last.is_file():
+        resume_ckpt, _ = load_checkpoint(last, map_location='cpu')
+    cfg = build_config(args, resume_ckpt)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+
+    from .data.dataset import SceneDataset, has_split
+    cache = False if args.no_cache else args.cache_dir
+    train_ds = SceneDataset(args.data, 'train', cfg, cache_dir=cache,
+                            max_scenes=args.max_train_scenes)
+    val_ds = SceneDataset(args.data, args.val_split, cfg, cache_dir=cache,
+                          max_scenes=args.max_val_scenes) if has_split(args.data,
+                                                                        args.val_split) else None
+    if not len(train_ds):
+        raise SystemExit(f'no training scenes under {args.data}')
+    sampler = DistributedSampler(train_ds, num_replicas=world, rank=rank, shuffle=True,
+                                 seed=args.seed, drop_last=False)
+
+    model = CoPAD(cfg).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, cfg.epochs))
+    start_epoch, skip_batches, best = 0, 0, math.inf
+    if resume_ckpt is not None:
+        model.load_state_dict(resume_ckpt['state_dict'])
+        opt.load_state_dict(resume_ckpt['optimizer'])
+        sched.load_state_dict(resume_ckpt['scheduler'])
+        sched.T_max = max(1, cfg.epochs)
+        start_epoch = int(resume_ckpt['epoch'])
+        skip_batches = int(resume_ckpt.get('step_in_epoch', 0))
+        best = float(resume_ckpt.get('best_val_minFDE', math.inf))
+    ddp = model
+    if world > 1:
+        ddp = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == 'cuda' else None)
+
+    if is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        cfg.save_yaml(out / 'config.yaml')
+        print(f'CoPAD {count_parameters(model):,} parameters, fusion={cfg.fusion}, '
+              f'{len(train_ds)} train / {len(val_ds) if val_ds else 0} val scenes, '
+              f'{world} process(es) on {device}', file=sys.stderr)
+    t_start = time.monotonic()
+    budget = args.time_budget_min * 60.0 if args.time_budget_min else None
+    history = []
+    stopped = False
+    from tqdm import tqdm
+    for epoch in range(start_epoch, cfg.epochs):
+        sampler.set_epoch(epoch)
+        skip = skip_batches * cfg.batch_size if epoch == start_epoch else 0
+        loader = DataLoader(train_ds, batch_size=cfg.batch_size, sampler=SkipSampler(sampler, skip),
+                            collate_fn=collate, num_workers=cfg.num_workers)
+        model.train()
+        t_epoch = time.monotonic()
+        sums = torch.zeros(5, dtype=torch.float64)           # loss, reg, cls, anchor, batches
+        scenes = 0
+        step = skip_batches if epoch == start_epoch else 0
+        bar = tqdm(loader, desc=f'epoch {epoch + 1}/{cfg.epochs}', disable=not is_main,
+                   file=sys.stderr, mininterval=1.0)
+        for batch in bar:
+            batch = batch.to(device)
+            res = copad_loss(ddp(batch), batch, cfg)
+            opt.zero_grad(set_to_none=True)
+            res['loss'].backward()
+            if cfg.grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            sums += torch.tensor([float(res['loss'].detach()), float(res['reg']),
+                                  float(res['cls']), float(res['anchor']), 1.0], dtype=torch.float64)
+            scenes += batch.num_scenes
+            step += 1
+            bar.set_postfix(loss=f'{float(res["loss"].detach()):.3f}')
+            over = budget is not None and time.monotonic() - t_start > budget
+            if world > 1:
+                flag = torch.tensor([1.0 if over else 0.0], device=device)
+                dist.all_reduce(flag)
+                over = bool(flag.item() > 0)
+            if over:
+                stopped = True
+                break
+        bar.close()
+        if world > 1:
+            s = sums.to(device)
+            dist.all_reduce(s)
+            sums = s.cpu()
+            sc = torch.tensor([float(scenes)], device=device)
+            dist.all_reduce(sc)
+            scenes = int(sc.item())
+        n_b = max(sums[4].item(), 1.0)
+        row = {'epoch': epoch + 1, 'train_loss': sums[0].item() / n_b,
+               'train_reg': sums[1].item() / n_b, 'train_cls': sums[2].item() / n_b,
+               'train_anchor': sums[3].item() / n_b, 'lr': opt.param_groups[0]['lr'],
+               'epoch_time_s': time.monotonic() - t_epoch,
+               'train_scenes_per_s': scenes / max(time.monotonic() - t_epoch, 1e-9),
+               'complete': not stopped}
+        if stopped:
+            if is_main:
+                save_checkpoint(last, model, cfg, metrics=row, optimizer=opt.state_dict(),
+                                scheduler=sched.state_dict(), epoch=epoch, step_in_epoch=step,
+                                best_val_minFDE=best, seed=args.seed)
+                _append_csv(out / 'metrics.csv', row)
+                print(f'time budget reached: stopped in epoch {epoch + 1} after {step} steps; '
+                      f'--resume continues', file=sys.stderr)
+            history.append(row)
+            break
+        sched.step()
+        if val_ds is not None and len(val_ds):
+            val_sampler = list(range(rank, len(val_ds), world))
+            vloader = DataLoader(val_ds, batch_size=cfg.batch_size, sampler=val_sampler,
+                                 collate_fn=collate, num_workers=cfg.num_workers)
+            m = evaluate_model(model, vloader, cfg, device, baseline=False,
+                               distributed=world > 1)['model']
+            row.update(val_minADE=m['target']['minADE'], val_minFDE=m['target']['minFDE'],
+                       val_MR=m['target']['MR'], val_all_minADE=m['all']['minADE'],
+                       val_all_minFDE=m['all']['minFDE'], val_all_MR=m['all']['MR'],
+                       val_count=m['target']['count'])
+        history.append(row)
+        if is_main:
+            score = row.get('val_minFDE', math.nan)
+            score = row['train_loss'] if score is None or math.isnan(score) else score
+            improved = score < best
+            best = min(best, score)
+            save_checkpoint(last, model, cfg, metrics=row, optimizer=opt.state_dict(),
+                            scheduler=sched.state_dict(), epoch=epoch + 1, step_in_epoch=0,
+                            best_val_minFDE=best, seed=args.seed)
+            if improved:
+                save_checkpoint(out / 'best.pt', model, cfg, metrics=row, epoch=epoch + 1)
+            _append_csv(out / 'metrics.csv', row)
+            print(' '.join(f'{k}={v:.4g}' if isinstance(v, float) else f'{k}={v}'
+                           for k, v in row.items()), file=sys.stderr)
+    if world > 1:
+        dist.barrier()
+    return {'history': history, 'config': cfg, 'stopped': stopped, 'out': str(out)}
+
+
+def _append_csv(path: Path, row: dict) -> None:
+    new = not path.is_file()
+    with open(path, 'a', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction='ignore')
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='copad-train', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--data', required=True, help='V2X-Seq-TFD root folder')
+    ap.add_argument('--out', required=True, help='run folder')
+    ap.add_argument('--config', help='YAML with config fields (any subset)')
+    ap.add_argument('--set', nargs='*', default=[], metavar='KEY=VALUE',
+                    help='config overrides, e.g. --set fusion=none pta=false')
+    ap.add_argument('--epochs', type=int, help='overrides the config (paper: 64)')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--max-train-scenes', type=int)
+    ap.add_argument('--max-val-scenes', type=int)
+    ap.add_argument('--val-split', default='val')
+    ap.add_argument('--resume', action='store_true', help='continue from RUN/last.pt')
+    ap.add_argument('--time-budget-min', type=float, help='stop (with a checkpoint) after M min')
+    ap.add_argument('--cache-dir', help='preprocessing cache (default $COPAD_CACHE_DIR or '
+                                        '~/.cache/copad_predictor/samples)')
+    ap.add_argument('--no-cache', action='store_true')
+    ap.add_argument('--threads', type=int, default=0, help='torch CPU threads (0 = default)')
+    return ap
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        train(args)
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

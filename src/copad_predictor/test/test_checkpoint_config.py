@@ -1,0 +1,67 @@
+"""Config handling and checkpoint round trip / mismatch messages."""
+import pytest
+import torch
+
+from copad_predictor.checkpoint import load_checkpoint, load_model, save_checkpoint
+from copad_predictor.config import ConfigMismatchError, CoPADConfig
+from copad_predictor.model import CoPAD
+
+
+def test_overrides_and_yaml(tmp_path):
+    cfg = CoPADConfig().with_overrides(['fusion=ia', 'pta=false', 'num_anchors=3', 'lr=1e-3'])
+    assert (cfg.fusion, cfg.pta, cfg.num_anchors, cfg.lr) == ('ia', False, 3, 1e-3)
+    with pytest.raises(ConfigMismatchError, match='nonsense'):
+        cfg.with_overrides(['nonsense=1'])
+    with pytest.raises(ValueError, match='fusion'):
+        cfg.with_overrides(['fusion=xx'])
+    p = tmp_path / 'c.yaml'
+    p.write_text('hidden_dim: 64\nmode_attention: false\n')
+    y = CoPADConfig.load_yaml(p)
+    assert y.hidden_dim == 64 and not y.mode_attention and y.step_dim == 128
+    cfg.save_yaml(tmp_path / 'full.yaml')
+    assert CoPADConfig.load_yaml(tmp_path / 'full.yaml') == cfg
+
+
+def test_checkpoint_round_trip(tiny, batch_factory, tmp_path):
+    cfg = tiny()
+    model = CoPAD(cfg).eval()
+    path = save_checkpoint(tmp_path / 'a.pt', model, cfg, metrics={'minADE': 1.0}, epoch=3)
+    loaded, cfg2, ckpt = load_model(path)
+    assert cfg2 == cfg and ckpt['metrics'] == {'minADE': 1.0} and ckpt['epoch'] == 3
+    assert ckpt['code_version']['package']
+    batch = batch_factory(cfg)
+    with torch.no_grad():
+        assert torch.equal(model(batch)['loc'], loaded(batch)['loc'])
+
+
+def test_checkpoint_mismatch_names_fields(tiny, tmp_path):
+    cfg = tiny()
+    path = save_checkpoint(tmp_path / 'a.pt', CoPAD(cfg), cfg)
+    ckpt = torch.load(path, weights_only=False)
+    # A field the code does not know.
+    bad = dict(ckpt, config={**ckpt['config'], 'warp_drive': 9})
+    torch.save(bad, tmp_path / 'b.pt')
+    with pytest.raises(ConfigMismatchError, match='warp_drive') as e:
+        load_model(tmp_path / 'b.pt')
+    assert e.value.fields == ['warp_drive']
+    # A field the code needs but the checkpoint lacks.
+    cfgd = dict(ckpt['config'])
+    del cfgd['pta_kp']
+    torch.save(dict(ckpt, config=cfgd), tmp_path / 'c.pt')
+    with pytest.raises(ConfigMismatchError, match='pta_kp'):
+        load_model(tmp_path / 'c.pt')
+    # Differs from what the caller expects.
+    with pytest.raises(ConfigMismatchError, match='num_anchors') as e:
+        load_checkpoint(path, expected_config=cfg.replace(num_anchors=3))
+    assert e.value.fields == ['num_anchors']
+    # Weights that do not fit the stored config.
+    torch.save(dict(ckpt, config={**ckpt['config'], 'mode_attention': False}), tmp_path / 'd.pt')
+    with pytest.raises(ConfigMismatchError, match='mode_attention'):
+        load_model(tmp_path / 'd.pt')
+    torch.save(dict(ckpt, config={**ckpt['config'], 'hidden_dim': 32}), tmp_path / 'e.pt')
+    with pytest.raises(ConfigMismatchError, match='weights do not fit'):
+        load_model(tmp_path / 'e.pt')
+    # A different model format.
+    torch.save(dict(ckpt, code_version={'package': '0', 'model_format': -1}), tmp_path / 'f.pt')
+    with pytest.raises(ConfigMismatchError, match='model_format'):
+        load_model(tmp_path / 'f.pt')

@@ -1,0 +1,76 @@
+"""Loss terms against hand-computed values, and overfitting a few scenes."""
+import math
+
+import pytest
+import torch
+
+from copad_predictor.data.batch import Batch
+from copad_predictor.loss import copad_loss
+from copad_predictor.model import CoPAD
+
+
+def _one_agent_batch(heading=0.0):
+    f = 50
+    y_local = torch.stack((torch.arange(1, f + 1).float(), torch.zeros(f)), -1)   # (F, 2)
+    c, s = math.cos(heading), math.sin(heading)
+    rot = torch.tensor([[c, -s], [s, c]])
+    frame = torch.tensor([5.0, -3.0])
+    target = y_local @ rot.T + frame
+    z = lambda *sh, **kw: torch.zeros(*sh, **kw)  # noqa: E731
+    batch = Batch(agent_pos=z(1, 1, 1, 50, 2), agent_valid=torch.ones(1, 1, 1, 50, dtype=torch.bool),
+                  agent_type=z(1, 1, dtype=torch.long), agent_mask=torch.ones(1, 1, dtype=torch.bool),
+                  predict_mask=torch.ones(1, 1, dtype=torch.bool), frame_pos=frame[None, None],
+                  frame_heading=torch.tensor([[heading]]), lane_pos=z(1, 1, 2), lane_vec=z(1, 1, 2),
+                  lane_attr=z(1, 1, 4, dtype=torch.long), lane_mask=z(1, 1, dtype=torch.bool),
+                  target=target[None, None], target_valid=torch.ones(1, 1, f, dtype=torch.bool),
+                  is_target_agent=torch.ones(1, 1, dtype=torch.bool),
+                  is_av=z(1, 1, dtype=torch.bool))
+    loc = torch.stack((y_local, y_local + torch.tensor([1.0, 0.0])))[None, None]    # (1,1,2,F,2)
+    out = {'loc': loc, 'scale': torch.ones_like(loc), 'logits': torch.zeros(1, 1, 2),
+           'anchors': loc[:, :, :, [24, 49]]}
+    return batch, out
+
+
+@pytest.mark.parametrize('heading', [0.0, 1.3])
+def test_loss_terms_hand_computed(tiny, heading):
+    batch, out = _one_agent_batch(heading)
+    cfg = tiny(num_modes=2, cls_target='soft', anchor_loss_weight=0.5)
+    res = copad_loss(out, batch, cfg)
+    assert res['num_agents'] == 1
+    assert float(res['reg']) == pytest.approx(2 * math.log(2.0), abs=1e-5)   # log(2b) per axis
+    p = torch.softmax(torch.tensor([0.0, -1.0]), 0)                          # -L2sum / steps
+    assert float(res['cls']) == pytest.approx(float(-(p * math.log(0.5)).sum()), abs=1e-5)
+    assert float(res['anchor']) == pytest.approx(0.0, abs=1e-5)
+    hard = copad_loss(out, batch, tiny(num_modes=2, cls_target='hard'))
+    assert float(hard['cls']) == pytest.approx(math.log(2.0), abs=1e-5)
+    # Anchors of the best mode off by (1, 0) at both anchors: Huber(1) = 0.5 each.
+    out['anchors'] = out['anchors'] + torch.tensor([1.0, 0.0])
+    res = copad_loss(out, batch, cfg)
+    assert float(res['anchor']) == pytest.approx(0.5, abs=1e-5)
+    assert float(res['loss']) == pytest.approx(float(res['reg'] + res['cls'] + 0.5 * 0.5), abs=1e-5)
+
+
+def test_loss_ignores_agents_without_target(tiny):
+    batch, out = _one_agent_batch()
+    batch.target_valid[:] = False
+    res = copad_loss(out, batch, tiny(num_modes=2))
+    assert res['num_agents'] == 0 and float(res['loss']) == 0.0
+    batch, out = _one_agent_batch()
+    batch.predict_mask[:] = False
+    assert copad_loss(out, batch, tiny(num_modes=2))['num_agents'] == 0
+
+
+def test_loss_decreases_when_overfitting(tiny, batch_factory):
+    torch.manual_seed(0)
+    cfg = tiny(hidden_dim=32, step_dim=16)
+    batch = batch_factory(cfg, scenes=((4, 0), (3, 1)))
+    model = CoPAD(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(60):
+        res = copad_loss(model(batch), batch, cfg)
+        opt.zero_grad()
+        res['loss'].backward()
+        opt.step()
+        losses.append(float(res['loss'].detach()))
+    assert losses[-1] < 0.5 * losses[0], losses[::10]

@@ -1,0 +1,93 @@
+"""``copad-sim``: synthesize V2X-Seq-TFD scenes (with ground truth) from SUMO simulations."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .generate import GenerateConfig, generate, with_ranges
+from .junctions import JUNCTIONS
+
+
+def _junction_list(text: str) -> tuple[str, ...]:
+    names = tuple(x.strip() for x in text.split(',') if x.strip())
+    unknown = [n for n in names if n not in JUNCTIONS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(
+            f'unknown junction(s) {", ".join(unknown) or "(none given)"}; known: {", ".join(JUNCTIONS)}')
+    return names
+
+
+def _non_negative(text: str) -> int:
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError('must be >= 0')
+    return v
+
+
+def _positive(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError('must be >= 1')
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = float(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError('must be > 0')
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='copad-sim',
+        description='Simulate signalised junctions with SUMO and write the scenes in the '
+                    'DAIR-V2X-Seq (V2X-Seq-TFD) layout: vehicle, infrastructure and cooperative '
+                    'views, traffic lights, HD maps, plus noise-free ground truth under '
+                    'copad-ground-truth/. Same seed -> byte-identical files.')
+    p.add_argument('-o', '--out', required=True, help='output folder (the V2X-Seq-TFD root)')
+    p.add_argument('--scenes-train', type=_non_negative, default=10, metavar='N',
+                   help='scenes in the train split (default 10)')
+    p.add_argument('--scenes-val', type=_non_negative, default=2, metavar='M',
+                   help='scenes in the val split (default 2)')
+    p.add_argument('--seed', type=int, default=0, help='seed of everything (default 0)')
+    p.add_argument('--junctions', type=_junction_list, default=tuple(JUNCTIONS),
+                   help=f'comma-separated junctions, used in turn by the runs '
+                        f'(default {",".join(JUNCTIONS)})')
+    p.add_argument('--av-range', type=_positive_float, default=60.0, metavar='M',
+                   help='perception range of the automated vehicle [m] (default 60)')
+    p.add_argument('--rsu-range', type=_positive_float, default=100.0, metavar='M',
+                   help='perception range of the roadside unit [m] (default 100)')
+    p.add_argument('--workers', type=_positive, default=1,
+                   help='simulation processes (default 1); the output does not depend on it')
+    p.add_argument('--dense', action='store_true',
+                   help='higher demand (about 64-128 agents per scene) for benchmark scenes')
+    p.add_argument('--windows-per-run', type=_positive, default=12, metavar='K',
+                   help='scenes cut from one simulation run at most (default 12)')
+    p.add_argument('--warmup', type=_positive_float, default=60.0, metavar='S',
+                   help='simulated seconds before the first scene of a run (default 60)')
+    p.add_argument('--stride', type=_positive_float, default=10.0, metavar='S',
+                   help='seconds between the starts of consecutive scenes of a run (default 10)')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    cfg = GenerateConfig(seed=args.seed, junctions=args.junctions, dense=args.dense,
+                         warmup_s=args.warmup, stride_s=args.stride,
+                         windows_per_run=args.windows_per_run)
+    cfg = with_ranges(cfg, args.av_range, args.rsu_range)
+    summary = generate(args.out, cfg, args.scenes_train, args.scenes_val, workers=args.workers,
+                       progress=not args.quiet)
+    n = sum(summary['scenes'].values())
+    print(f'copad-sim: wrote {n} scenes (train {summary["scenes"]["train"]}, '
+          f'val {summary["scenes"]["val"]}) to {args.out} in {summary["seconds"]:.1f} s: '
+          f'{summary["scenes_per_s"]:.2f} scenes/s; agents per scene (ground truth) '
+          f'mean {summary["mean_agents"]:.1f}, min {summary["min_agents"]}, '
+          f'max {summary["max_agents"]}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

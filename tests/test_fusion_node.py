@@ -1,0 +1,122 @@
+"""copad-fusion-node as a separate process: fused output, degraded mode, bad and hostile input."""
+import time
+
+import numpy as np
+import pytest
+
+from copad_testing import pid_exists
+
+pytestmark = pytest.mark.integration
+STEP = 100_000_000
+T0 = 1_626_155_000 * 10**9
+
+
+def tracks(k, ids, *, source, dx=0.0, frame_id='map', n=None):
+    from copad_msgs_py.arrays import TrackArrays
+    from copad_msgs_py.convert import arrays_to_track_array
+    ids = np.asarray(ids, np.uint64)
+    a = TrackArrays.empty(len(ids), stamp_ns=T0 + k * STEP, frame_id=frame_id)
+    a.id[:] = ids
+    a.source[:] = source
+    a.type[:] = 1
+    a.sub_type[:] = 1
+    a.position[:, 0] = 419000.0 + 1.0 * k + dx
+    a.position[:, 1] = 4730000.0 + 8.0 * np.arange(len(ids))
+    a.velocity[:, 0] = 10.0
+    a.size[:] = (4.5, 1.9, 1.6)
+    return arrays_to_track_array(a, strict=False)
+
+
+@pytest.fixture
+def fusion(ros_isolation, ros_client):
+    from copad_msgs.msg import TrackArray
+    from diagnostic_msgs.msg import DiagnosticArray
+    out = ros_client.collect('/v2x/fused/tracks', TrackArray)
+    diag = ros_client.collect('/diagnostics', DiagnosticArray)
+    veh = ros_client.publisher('/v2x/vehicle/tracks', TrackArray)
+    road = ros_client.publisher('/v2x/infrastructure/tracks', TrackArray)
+    node = ros_isolation.processes.start('fusion', ['copad-fusion-node', '--ros-args', '-p',
+                                                    'diagnostics_period_s:=0.2'])
+    ros_client.wait_for_subscribers(veh, timeout=20)
+    ros_client.wait_for_subscribers(road, timeout=20)
+    ros_client.wait_for_publishers('/v2x/fused/tracks', timeout=20)
+    time.sleep(0.5)   # let the node's publisher match our subscription too
+    return dict(out=out, diag=diag, veh=veh, road=road, node=node, iso=ros_isolation)
+
+
+def stamp_of(m):
+    return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+
+
+def diag_values(diag, name='copad_fusion: fusion'):
+    from copad_msgs_py.diagnostics import values_of
+    for msg in reversed(diag.messages):
+        v = values_of(msg)
+        if name in v:
+            return v[name]
+    return None
+
+
+def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
+    from copad_msgs.msg import Track
+    out, veh, road, node = fusion['out'], fusion['veh'], fusion['road'], fusion['node']
+    for k in range(10):
+        road.publish(tracks(k, [501, 502, 503], source=2, dx=0.4))
+        veh.publish(tracks(k, [1, 2, 3], source=1))
+        time.sleep(0.1)
+    msgs = out.wait_for(10, timeout=10)
+    last = msgs[-1]
+    assert stamp_of(last) == T0 + 9 * STEP
+    fused = [t for t in last.tracks if t.source == Track.SOURCE_FUSED]
+    assert len(fused) == 3
+    pairs = {(t.vehicle_track_id, t.roadside_track_id) for t in fused}
+    assert pairs == {(1, 501), (2, 502), (3, 503)}
+    # fused position lies between the two sources (vehicle x, roadside x + 0.4)
+    x = sorted(t.position.x for t in fused)
+    assert all(419009.0 < v < 419009.4 for v in x)
+    # fused ids are stable across frames
+    ids_first = {t.id for t in msgs[5].tracks}
+    assert ids_first == {t.id for t in last.tracks}
+
+    # roadside goes silent: fusion continues on the vehicle side and reports degraded mode
+    out.clear()
+    for k in range(10, 30):
+        veh.publish(tracks(k, [1, 2, 3], source=1))
+        time.sleep(0.1)
+    got = out.wait_for(15, timeout=10)
+    assert all(len(m.tracks) == 3 for m in got[-5:])
+    assert all(t.source == Track.SOURCE_VEHICLE for t in got[-1].tracks)
+    v = fusion['diag'].wait_for(1, timeout=5, predicate=lambda m: any(
+        s.name == 'copad_fusion: fusion' and 'roadside silent' in s.message for s in m.status))
+    assert v
+
+    # bad and hostile input: NaN, absurd sizes, duplicates, empty, wrong frame, future stamp,
+    # 10,000 tracks, a flood; the node keeps running and says why
+    bad = tracks(30, [1, 2, 3], source=1)
+    bad.tracks[0].position.x = float('nan')
+    bad.tracks[1].size.x = -3.0
+    # (spaced by 50 ms: the flood guard would otherwise drop them before they are inspected)
+    for msg, pub in ((bad, veh), (tracks(31, [7, 7, 8], source=1), veh), (tracks(32, [], source=1), veh),
+                     (tracks(33, [1], source=1, frame_id='odom'), veh),
+                     (tracks(33 + 10**4, [1], source=1), veh),
+                     (tracks(34, np.arange(10_000), source=2), road),
+                     (tracks(34, [900], source=2, dx=5000.0), road)):
+        pub.publish(msg)
+        time.sleep(0.05)
+    for i in range(300):                       # ~1 kHz flood on the vehicle topic
+        veh.publish(tracks(35, [1, 2, 3], source=1))
+        time.sleep(0.001)
+    time.sleep(1.0)
+    for k in range(40, 45):
+        veh.publish(tracks(k, [1, 2, 3], source=1))
+        time.sleep(0.1)
+    out.wait_for(1, timeout=10, predicate=lambda m: stamp_of(m) == T0 + 44 * STEP)
+    assert node.alive(), node.output()
+    fusion['diag'].wait_for(1, timeout=5, predicate=lambda m: any(
+        kv.key == 'rate_limited' and int(kv.value) > 0 for s in m.status for kv in s.values))
+    values = diag_values(fusion['diag'])
+    assert int(values['dropped_messages']) >= 2          # wrong frame id, future stamp
+    assert int(values['dropped_tracks']) >= 2            # NaN, negative size, duplicates, cap
+    assert int(values['rate_limited']) > 0
+    assert fusion['iso'].processes.stop(node) == 0
+    assert not pid_exists(node.pid)
