@@ -179,11 +179,23 @@ class Player:
                 finally:
                     for b in bags:
                         b.close()
+                self._flush(pubs)
         except (KeyboardInterrupt, ExternalShutdownException):
             self.summary.interrupted = True
         self.summary.interrupted |= self.stop.is_set()
         self.summary.wall_s = time.monotonic() - t_begin
         return self.summary
+
+    def _flush(self, pubs, timeout_s: float = 2.0) -> None:
+        """Before the publishers go away: wait (bounded) until reliable subscribers acknowledged
+        everything, so the last messages are not lost when the player exits."""
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + timeout_s
+        for pub in pubs.values():
+            left = deadline - time.monotonic()
+            if left <= 0 or self.stop.is_set():
+                break
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
 
     def _make_publishers(self, node) -> dict:
         pubs = {}

@@ -53,8 +53,10 @@ def make_scene(scene_id: str, t0: float, seed: int, steps: int = STEPS) -> Scene
     for k, tk in enumerate(t):
         for a, (vid, rid, gid, typ, sub, tag) in enumerate(agents):
             pos = base[a] + rng.normal(0, 1e-3, 3) + [0.7 * k, 0.3 * k, 0]
+            # Heading along the motion (else the reader 'repairs' flipped headings).
             common = dict(t=tk, type=typ, sub=sub, size=rng.uniform(0.5, 5, 3),
-                          heading=float(rng.uniform(-np.pi, np.pi)), vel=rng.normal(0, 3, 2))
+                          heading=float(np.arctan2(0.3, 0.7) + rng.normal(0, 0.05)),
+                          vel=np.array([7.0, 3.0]) + rng.normal(0, 0.1, 2))
             if vid:
                 veh.append(dict(common, id=vid, tag=tag, pos=pos + rng.normal(0, 0.2, 3)))
             if rid and k != gap_step and k >= 2:
@@ -106,3 +108,15 @@ def run_cli(*args, timeout=60, env=None) -> subprocess.CompletedProcess:
                           env={**os.environ, 'ROS_LOG_DIR': os.environ.get('ROS_LOG_DIR',
                                                                            '/tmp/roslog'),
                                **(env or {})})
+
+
+@pytest.fixture
+def cli():
+    """cli(*args, timeout=60) -> CompletedProcess of ``python -m copad_bag.cli ARGS``."""
+    return run_cli
+
+
+@pytest.fixture
+def scene_factory():
+    """make_scene(scene_id, t0, seed, steps=STEPS) -> Scene."""
+    return make_scene

@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
   <exec_depend>copad_dataset</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- SUMO (eclipse-sumo, libsumo, sumolib 1.28) comes from pip: see requirements.txt. -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -43,7 +43,9 @@ class GateConfig:
 class CostConfig:
     """Association cost = distance + heading_weight * |dheading mod pi|."""
 
-    metric: str = 'euclidean'          # 'euclidean' [m] or 'mahalanobis' [-] (summed position covariances)
+    #: 'mahalanobis' [-] on the summed 2x2 position covariances (configured noise where a track has
+    #: none; the Euclidean gate still caps the radius), or 'euclidean' [m].
+    metric: str = 'mahalanobis'
     heading_weight: float = 0.5        # [cost unit / rad]; 0 disables the heading term
     infeasible: float = 1.0e6          # cost written into infeasible cells before the assignment
 
@@ -97,6 +99,9 @@ class OnlineConfig:
     #: Hysteresis: an existing binding is kept while its cost stays within this factor of the
     #: gates (distance and Mahalanobis); new pairs must pass the plain gates.
     keep_gate_factor: float = 1.5
+    #: A fused track none of whose source tracks is in the frame is kept (not output) this long,
+    #: so it gets its id back when a source track returns (blinking objects) [s].
+    max_coast: float = 2.0
     vehicle_silent_after: float = 0.5  # [s] no vehicle frame for this long -> vehicle_silent
     roadside_silent_after: float = 1.0  # [s] no usable roadside frame -> roadside_silent
     backward_tolerance: float = 1.0e-3  # [s] a stamp this much older than the last one resets

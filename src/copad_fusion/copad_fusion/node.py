@@ -92,12 +92,12 @@ class FusionNode(Node):
         self._last_vehicle_wall = 0.0
         self._newest_ns = {'vehicle': None, 'roadside': None}
 
-        self.pub = self.create_publisher(TrackArray, '/v2x/fused/tracks', TRACKS_QOS)
+        self.pub = self.create_publisher(TrackArray, 'v2x/fused/tracks', TRACKS_QOS)
         self.diag = DiagnosticsPublisher(self)
-        self.create_subscription(TrackArray, '/v2x/vehicle/tracks', self._on_vehicle, TRACKS_QOS)
-        self.create_subscription(TrackArray, '/v2x/infrastructure/tracks', self._on_roadside,
+        self.create_subscription(TrackArray, 'v2x/vehicle/tracks', self._on_vehicle, TRACKS_QOS)
+        self.create_subscription(TrackArray, 'v2x/infrastructure/tracks', self._on_roadside,
                                  TRACKS_QOS)
-        self.create_subscription(LaneMap, '/v2x/map', self._on_map, MAP_QOS)
+        self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS)
         self.create_timer(period, self._publish_diagnostics)
 
     def _on_set(self, params):

@@ -132,10 +132,15 @@ class OnlineFusion:
         self._hr = np.zeros(0, bool)
         self._x = np.zeros((0, 4))
         self._P = np.zeros((0, 4, 4))
-        self._t = np.zeros(0)
+        self._t = np.zeros(0)              # stamp of each filter state
+        self._seen = np.zeros(0)           # last stamp each track was output
+        self._pos = np.zeros((0, 2))       # its last output position [m], velocity, type
+        self._vel = np.zeros((0, 2))
+        self._typ = np.zeros(0, np.uint8)
 
     @property
     def num_tracks(self) -> int:
+        """Tracks held: the last output's plus the coasting ones."""
         return len(self._fid)
 
     def status(self, stamp: float) -> dict:
@@ -285,14 +290,35 @@ class OnlineFusion:
         inherit = np.full(k, -1, np.int64)
         inherit[heirs] = cand[first]
         born = inherit < 0
-        n_born = int(born.sum())
-        fid = np.empty(k, np.uint64)
-        fid[~born] = self._fid[inherit[~born]]
-        fid[born] = np.arange(self._next_id, self._next_id + n_born, dtype=np.uint64)
-        self._next_id += n_born
         chosen = np.zeros(len(self._fid), bool)
         chosen[inherit[~born]] = True
-        deaths = self._fid[~chosen]
+        # Previous tracks none of whose source tracks is in this frame coast (kept, not output)
+        # for up to online.max_coast, so a track that blinks keeps its id; the others end.
+        coast = (heir < 0) & (stamp - self._seen <= cfg.online.max_coast)
+        fid = np.empty(k, np.uint64)
+        fid[~born] = self._fid[inherit[~born]]
+
+        # --- 3b. hand-over: a new single-source track resumes a coasting track it continues
+        # (same gates, on the coasting track's CV prediction), e.g. an object leaving the vehicle
+        # view while entering the roadside's, or a source tracker restarting a track.
+        nb, cst = np.flatnonzero(born & (np.arange(k) >= n_p)), np.flatnonzero(coast)
+        if len(nb) and len(cst):
+            dt = (stamp - self._seen[cst])[:, None]
+            pred = self._pos[cst] + dt * self._vel[cst]                     # (C, 2)
+            pos_o = np.concatenate([veh.position[src_v, :2], road.position[ro, :2]])[nb]
+            typ_o = np.concatenate([veh.obj_type[src_v], road.obj_type[ro]])[nb]
+            hc, hf = cost_matrix(pos_o, pred, typ_o, self._typ[cst], config=cfg)
+            ho = solve(hc, hf).matches
+            if len(ho):
+                a, b = nb[ho[:, 0]], cst[ho[:, 1]]
+                fid[a] = self._fid[b]
+                born[a] = False
+                coast[b] = False
+                chosen[b] = True
+        n_born = int(born.sum())
+        fid[born] = np.arange(self._next_id, self._next_id + n_born, dtype=np.uint64)
+        self._next_id += n_born
+        deaths = self._fid[~chosen & ~coast]
 
         # --- 4. output rows (pairs, vehicle-only, roadside-only) and the pairs' fused state
         both = TrackBatch.concatenate([veh, road]) if nr and nv else (veh if nv else road)
@@ -320,9 +346,6 @@ class OnlineFusion:
             if unk.any():
                 out.obj_type[:n_p][unk] = road.obj_type[pr][unk]
         out.covariance = cov
-        if cfg.online.temporal_filter:           # filter state: fused for pairs, else measured
-            self._x = np.concatenate([out.position[:, :2], out.velocity], axis=1)
-            self._P = cov
         src = np.full(k, SOURCE_FUSED, np.uint8)
         src[n_p:n_p + n_vo] = SOURCE_VEHICLE
         src[n_p + n_vo:] = SOURCE_ROADSIDE
@@ -337,14 +360,26 @@ class OnlineFusion:
         if n_trunc:                              # keep pairs first, then vehicle, then roadside
             sl = slice(0, cfg.caps.max_fused_tracks)
             deaths = np.concatenate([deaths, fid[sl.stop:]])
-            out, src, vid, has_v, rid, has_r, fid, born = (
-                out.take(sl), src[sl], vid[sl], has_v[sl], rid[sl], has_r[sl], fid[sl], born[sl])
-            if cfg.online.temporal_filter:
-                self._x, self._P = self._x[sl], self._P[sl]
+            out, src, vid, has_v, rid, has_r, fid, born, cov = (
+                out.take(sl), src[sl], vid[sl], has_v[sl], rid[sl], has_r[sl], fid[sl], born[sl],
+                cov[sl])
 
-        # --- 5. state for the next frame
-        self._fid, self._vid, self._hv, self._rid, self._hr = fid, vid, has_v, rid, has_r
-        self._t = np.full(len(fid), stamp)
+        # --- 5. state for the next frame: the output tracks, then the coasting ones
+        c = np.flatnonzero(coast)
+        self._fid = np.concatenate([fid, self._fid[c]])
+        self._vid = np.concatenate([vid, self._vid[c]])
+        self._hv = np.concatenate([has_v, self._hv[c]])
+        self._rid = np.concatenate([rid, self._rid[c]])
+        self._hr = np.concatenate([has_r, self._hr[c]])
+        self._seen = np.concatenate([np.full(len(fid), stamp), self._seen[c]])
+        self._pos = np.concatenate([out.position[:, :2], self._pos[c]])
+        self._vel = np.concatenate([out.velocity, self._vel[c]])
+        self._typ = np.concatenate([out.obj_type, self._typ[c]])
+        if cfg.online.temporal_filter:           # filter state: fused for pairs, else measured
+            self._x = np.concatenate([np.concatenate([out.position[:, :2], out.velocity], axis=1),
+                                      self._x[c]])
+            self._P = np.concatenate([cov, self._P[c]])
+            self._t = np.concatenate([np.full(len(fid), stamp), self._t[c]])
         road_silent = not (self._road_stamp is not None
                            and abs(stamp - self._road_stamp) <= cfg.online.roadside_silent_after)
         return FusedFrame(stamp=stamp, tracks=out, source=src, vehicle_id=vid, has_vehicle=has_v,

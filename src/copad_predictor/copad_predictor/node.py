@@ -1,5 +1,6 @@
 """copad_predictor node: fused tracks + map -> 6-mode, 5 s predictions for every agent.
 
+Topic names are relative (so ``--ros-args -r __ns:=/car1`` namespaces them).
 Subscribes ``/v2x/fused/tracks`` (TrackArray), ``/v2x/map`` (LaneMap, latched) and
 ``/v2x/traffic_lights`` (TrafficLightArray); publishes ``/v2x/predictions`` (PredictionArray),
 ``/v2x/predictions/markers`` (MarkerArray) and ``/diagnostics``.
@@ -28,8 +29,8 @@ from copad_msgs_py import convert
 from copad_msgs_py.arrays import PredictionArrays
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from copad_msgs_py.stats import LatencyStats, RateMeter
-from copad_predictor.history import AgentHistory
 from copad_predictor.inference import Forecaster
+from copad_predictor.live import LivePredictor
 
 #: Fused tracks: reliable, a short queue (the newest frame is what matters).
 TRACKS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -81,9 +82,12 @@ class PredictorNode(Node):
                                                       frange=(0.1, 60.0))).value
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.history = AgentHistory(max_agents=self.max_agents, drop_after_s=drop_after)
         self.forecaster = Forecaster(self.checkpoint, device=self.device,
                                      num_threads=self.num_threads)
+        self.live = LivePredictor(self.forecaster, max_agents=self.max_agents,
+                                  drop_after_s=drop_after, min_history_steps=self.min_history,
+                                  frame_id=self.frame_id)
+        self.history = self.live.history
         self.lanes = None
         self.lights: dict[str, str] = {}
         if self.map_file:
@@ -99,12 +103,12 @@ class PredictorNode(Node):
         self._last_predict = 0.0
         self._closing = False
 
-        self.pub = self.create_publisher(PredictionArray, '/v2x/predictions', PREDICTIONS_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, '/v2x/predictions/markers', 10)
+        self.pub = self.create_publisher(PredictionArray, 'v2x/predictions', PREDICTIONS_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, 'v2x/predictions/markers', 10)
         self.diag = DiagnosticsPublisher(self)
-        self.create_subscription(TrackArray, '/v2x/fused/tracks', self._on_tracks, TRACKS_QOS)
-        self.create_subscription(LaneMap, '/v2x/map', self._on_map, MAP_QOS)
-        self.create_subscription(TrafficLightArray, '/v2x/traffic_lights', self._on_lights, 10)
+        self.create_subscription(TrackArray, 'v2x/fused/tracks', self._on_tracks, TRACKS_QOS)
+        self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS)
+        self.create_subscription(TrafficLightArray, 'v2x/traffic_lights', self._on_lights, 10)
         self.create_timer(period, self._publish_diagnostics)
         self._worker = threading.Thread(target=self._work, name='copad-inference', daemon=True)
         self._worker.start()
@@ -116,13 +120,13 @@ class PredictorNode(Node):
         from rcl_interfaces.msg import SetParametersResult
         for prm in params:
             if prm.name == 'min_history_steps':
-                self.min_history = prm.value
+                self.min_history = self.live.min_history_steps = prm.value
             elif prm.name == 'predict_rate_hz':
                 self.rate_hz = prm.value
             elif prm.name == 'publish_markers':
                 self.markers = prm.value
             elif prm.name == 'frame_id':
-                self.frame_id = prm.value
+                self.frame_id = self.live.frame_id = prm.value
         return SetParametersResult(successful=True)
 
     # ----------------------------------------------------------------- inputs
@@ -149,27 +153,18 @@ class PredictorNode(Node):
             self._problem(f'dropped fused frame stamped {(arrays.stamp_ns - newest) / 1e9:.1f} s '
                           'ahead of the last one')
             return
-        finite = (np.isfinite(arrays.position[:, :2]).all(1) & np.isfinite(arrays.heading)
-                  & np.isfinite(arrays.velocity[:, :2]).all(1))
-        _, first = np.unique(arrays.id, return_index=True)
-        unique = np.zeros(len(arrays), bool)
-        unique[first] = True
-        keep = np.flatnonzero(finite & unique)[:self.max_agents]
-        dropped = len(arrays) - len(keep)
-        if dropped:
-            self.counts['dropped_tracks'] += dropped
-            self._problem(f'dropped {dropped} of {len(arrays)} fused tracks (non-finite, '
-                          f'duplicate id or over max_agents={self.max_agents})')
-        a = arrays.take(keep)
         with self._cond:
-            if not self.history.add_frame(a.stamp_ns, a.id, a.position, a.heading, a.velocity,
-                                          a.type, a.sub_type):
+            report = self.live.add_frame(arrays)
+            if report.dropped_tracks:
+                self.counts['dropped_tracks'] += report.dropped_tracks
+                self._problem(report.problem)
+            if report.reset:
                 self.counts['resets'] += 1
                 self.get_logger().info('stamps went backwards: history reset')
             self.counts['frames'] += 1
             if self._pending is not None:
                 self.counts['skipped'] += 1
-            self._pending = (a.stamp_ns, received)
+            self._pending = (arrays.stamp_ns, received)
             self._cond.notify()
 
     def _on_map(self, msg: LaneMap) -> None:
@@ -209,7 +204,7 @@ class PredictorNode(Node):
                     continue
                 stamp_ns, received = self._pending
                 self._pending = None
-                snap = self.history.snapshot().with_min_history(self.min_history)
+                snap = self.live.snapshot()
                 lanes, lights = self.lanes, dict(self.lights)
             self._last_predict = time.monotonic()
             try:
@@ -219,20 +214,10 @@ class PredictorNode(Node):
                 self._problem(f'prediction failed: {exc!r}')
 
     def _predict_and_publish(self, snap, stamp_ns, received, lanes, lights) -> None:
-        result = self.forecaster.predict(snap, lanes, lights)
-        if result.fallback_reason:
+        arrays, fallback_reason = self.live.predict(lanes, lights, snapshot=snap)
+        if fallback_reason:
             self.counts['model_failures'] += 1
-            self._problem(f'model failed, constant velocity used: {result.fallback_reason}')
-        order = np.argsort(-result.probabilities, axis=1)         # modes by decreasing probability
-        probs = np.take_along_axis(result.probabilities, order, 1).astype(np.float32)
-        probs = probs / probs.sum(axis=1, keepdims=True) if len(probs) else probs
-        traj = np.take_along_axis(result.trajectories, order[:, :, None, None], 1)
-        scales = (np.take_along_axis(result.scales, order[:, :, None, None], 1)
-                  if result.scales is not None else None)
-        arrays = PredictionArrays(stamp_ns=stamp_ns, frame_id=self.frame_id, time_step_ns=STEP_NS,
-                                  model=result.model, track_id=snap.track_id, type=snap.type,
-                                  sub_type=snap.sub_type, probability=probs, positions=traj,
-                                  scales=scales)
+            self._problem(f'model failed, constant velocity used: {fallback_reason}')
         self.pub.publish(convert.arrays_to_prediction_array(arrays))
         self.latency.add((time.monotonic_ns() - received) / 1e9)
         self.rate.tick()

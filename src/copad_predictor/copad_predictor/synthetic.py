@@ -123,5 +123,5 @@ def make_scene(num_agents: int = 6, seed: int = 0, scene_id: str = 's0', split: 
             direction=np.zeros(r), lane_id=np.tile(lane_ids, len(hist)).astype('<U32'),
             color=np.stack([np.tile(colours, len(hist))] * 3, axis=1).astype('<U12'),
             remain=np.full((r, 3), 5.0))
-    scene.origin = pos[0, i0].copy()
+    scene.origin = vpos[0, i0].copy()        # as copad_dataset.reader.scene_origin
     return scene

@@ -128,7 +128,11 @@ def train(args) -> dict:
         model.load_state_dict(resume_ckpt['state_dict'])
         opt.load_state_dict(resume_ckpt['optimizer'])
         sched.load_state_dict(resume_ckpt['scheduler'])
-        sched.T_max = max(1, cfg.epochs)
+        if sched.T_max != max(1, cfg.epochs):       # --epochs changed: same cosine, new length
+            sched.T_max = max(1, cfg.epochs)
+            for g, base_lr in zip(opt.param_groups, sched.base_lrs):
+                g['lr'] = sched.eta_min + (base_lr - sched.eta_min) * 0.5 * (
+                    1 + math.cos(math.pi * sched.last_epoch / sched.T_max))
         start_epoch = int(resume_ckpt['epoch'])
         skip_batches = int(resume_ckpt.get('step_in_epoch', 0))
         best = float(resume_ckpt.get('best_val_minFDE', math.inf))
@@ -144,7 +148,7 @@ def train(args) -> dict:
               f'{len(train_ds)} train / {len(val_ds) if val_ds else 0} val scenes, '
               f'{world} process(es) on {device}', file=sys.stderr)
     t_start = time.monotonic()
-    budget = args.time_budget_min * 60.0 if args.time_budget_min else None
+    budget = args.time_budget_min * 60.0 if args.time_budget_min is not None else None
     history = []
     stopped = False
     from tqdm import tqdm

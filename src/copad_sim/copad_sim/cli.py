@@ -13,7 +13,8 @@ def _junction_list(text: str) -> tuple[str, ...]:
     unknown = [n for n in names if n not in JUNCTIONS]
     if not names or unknown:
         raise argparse.ArgumentTypeError(
-            f'unknown junction(s) {", ".join(unknown) or "(none given)"}; known: {", ".join(JUNCTIONS)}')
+            f'unknown junction(s) {", ".join(unknown) or "(none given)"}; '
+            f'known: {", ".join(JUNCTIONS)}')
     return names
 
 

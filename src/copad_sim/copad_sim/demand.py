@@ -1,15 +1,17 @@
 """Seeded traffic demand: a SUMO route file with a class mix of vehicles, cyclists and pedestrians.
 
 Every arm of a junction emits three independent Poisson streams (motor vehicles, bicycles,
-pedestrians) at rates scaled by the arm's ``weight``. Each stream draws from its own generator seeded
-by (seed, arm, stream), one departure after another, so the demand of a shorter horizon is exactly
-a prefix of the demand of a longer one: a run can be cut short without changing what happened in
-it. SUMO routes the trips itself (``<trip from= to=>``), persons walk over sidewalks and crossings.
+pedestrians) at rates scaled by the arm's ``weight``. Each stream draws from its own generator
+seeded by (seed, arm, stream), one departure after another, so the demand of a shorter horizon is
+exactly a prefix of the demand of a longer one: a run can be cut short without changing what
+happened in it. SUMO routes the trips itself (``<trip from= to=>``), persons walk over sidewalks
+and crossings.
 
 Motor vehicles pick their class from :data:`VEHICLE_MIX`; the destination of every vehicle or
 bicycle trip is another arm, drawn in proportion to the arm's weight times a turning weight
-(:data:`TURN_WEIGHTS`: straight 3, left 1, right 1, as at real urban junctions). Pedestrians start and end within 80 m of the
-junction (so that they take part in the scenes instead of walking along the far ends of the arms).
+(:data:`TURN_WEIGHTS`: straight 3, left 1, right 1, as at real urban junctions). Pedestrians start
+and end within 80 m of the junction (so that they take part in the scenes instead of walking along
+the far ends of the arms).
 """
 from __future__ import annotations
 
@@ -120,7 +122,7 @@ TURN_WEIGHTS = {'straight': 3.0, 'left': 1.0, 'right': 1.0}
 
 
 def movement(spec: JunctionSpec, from_arm: int, to_arm: int) -> str:
-    """'straight', 'left', 'right' or 'uturn' for a trip entering from one arm and leaving by another."""
+    """'straight', 'left', 'right' or 'uturn' of a trip entering by one arm, leaving by another."""
     if from_arm == to_arm:
         return 'uturn'
     heading_in = spec.arms[from_arm].angle_deg + 180.0   # driving towards the centre
@@ -159,7 +161,8 @@ def make_departures(spec: JunctionSpec, horizon_s: float, seed: int,
                                             ('pedestrian', config.pedestrians_per_h))):
             rng = np.random.default_rng([int(seed), i, s])
             p = destination_weights(spec, i, stream)
-            for k, d in enumerate(_stream(rng, rate * spec.arms[i].weight, horizon_s, i, p, stream)):
+            stream_deps = _stream(rng, rate * spec.arms[i].weight, horizon_s, i, p, stream)
+            for k, d in enumerate(stream_deps):
                 deps.append((d.depart, i, s * 1_000_000 + k, d))
     deps.sort(key=lambda x: x[:3])
     return [d for *_, d in deps]
@@ -167,8 +170,9 @@ def make_departures(spec: JunctionSpec, horizon_s: float, seed: int,
 
 def _vtype_xml(t: AgentType) -> str:
     if t.vclass == 'pedestrian':
-        return (f'  <vType id="{t.type_id}" vClass="pedestrian" length="{t.length}" width="{t.width}"'
-                f' height="{t.height}" maxSpeed="{t.max_speed}" speedDev="{t.speed_dev}"/>')
+        return (f'  <vType id="{t.type_id}" vClass="pedestrian" length="{t.length}"'
+                f' width="{t.width}" height="{t.height}" maxSpeed="{t.max_speed}"'
+                f' speedDev="{t.speed_dev}"/>')
     return (f'  <vType id="{t.type_id}" vClass="{t.vclass}" length="{t.length}" width="{t.width}"'
             f' height="{t.height}" accel="{t.accel}" decel="{t.decel}" emergencyDecel="9.0"'
             f' maxSpeed="{t.max_speed}" speedDev="{t.speed_dev}" sigma="0.5" minGap="2.0"/>')

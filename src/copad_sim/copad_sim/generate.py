@@ -62,7 +62,8 @@ class RunTask:
 
 def run_seeds(seed: int, split: str, run_index: int) -> tuple[int, int]:
     """(demand seed, SUMO seed) of a run, both in [0, 2^31)."""
-    state = np.random.SeedSequence([int(seed), _SPLIT_CODE[split], int(run_index)]).generate_state(2)
+    seq = np.random.SeedSequence([int(seed), _SPLIT_CODE[split], int(run_index)])
+    state = seq.generate_state(2)
     return int(state[0] & 0x7FFFFFFF), int(state[1] & 0x7FFFFFFF)
 
 
@@ -123,73 +124,145 @@ def _worker(args):
     return task, simulate_run(task, cfg)
 
 
-def iter_scenes(cfg: GenerateConfig, counts: dict[str, int], workers: int = 1,
-                on_run=None):
-    """Yield (split, scene) until each split has ``counts[split]`` scenes, ids assigned.
+def _stage_dir(stage_root: str | os.PathLike, task: RunTask) -> Path:
+    return Path(stage_root) / f'{task.split}-{task.run_index}'
 
-    ``on_run(n_new_scenes)`` is called after each finished run (progress reporting).
+
+def _staging_worker(args):
+    """Simulate a run and write its scenes under a staging root of their own, with provisional
+    ids '0', '1', ... (file contents do not depend on the scene id, only file names do)."""
+    from copad_dataset.writer import write_scene
+
+    task, cfg, stage_root = args
+    scenes = simulate_run(task, cfg)
+    for k, s in enumerate(scenes):
+        s.scene_id = str(k)
+        write_scene(_stage_dir(stage_root, task), s)
+    return task, [(str(k), s.intersect_id, _n_agents(s)) for k, s in enumerate(scenes)]
+
+
+def _n_agents(scene: Scene) -> int:
+    return int(len(np.unique(scene.ground_truth.track_id))) if scene.ground_truth is not None else 0
+
+
+def _drive(cfg: GenerateConfig, counts: dict[str, int], results_of):
+    """The round logic shared by the in-memory and the staged paths.
+
+    ``results_of(tasks)`` yields (task, items) in task order, one item per valid scene of the
+    run. Yields (split, scene id, task, item) until each split has ``counts[split]`` items.
     """
     next_id = FIRST_SCENE_ID
-    pool = None
-    if workers > 1:
-        ctx = mp.get_context('spawn')  # libsumo holds one simulation per process: fresh processes
-        pool = ctx.Pool(workers)
+    for split in SPLITS:
+        need = int(counts.get(split, 0))
+        run_index = 0
+        got = 0
+        empty_rounds = 0
+        while got < need:
+            # Plan this round from what is missing only (not from the worker count), asking for
+            # ~25 % spare windows because some are skipped.
+            want = need - got + max(1, math.ceil(0.25 * (need - got)))
+            tasks = []
+            for n in plan_round(want, cfg.windows_per_run, len(cfg.junctions)):
+                tasks.append(RunTask(split, run_index, n))
+                run_index += 1
+            got_before = got
+            for task, items in results_of(tasks):
+                for item in items[:max(0, need - got)]:
+                    yield split, str(next_id), task, item
+                    next_id += 1
+                    got += 1
+            empty_rounds = empty_rounds + 1 if got == got_before else 0
+            if empty_rounds >= 3:
+                raise RuntimeError(f'{split}: three rounds of runs gave no valid scene '
+                                   '(no AV crossing the junction or no target agent)')
+
+
+def _pool(workers: int):
+    # libsumo holds one simulation per process, so workers are fresh processes.
+    return mp.get_context('spawn').Pool(workers)
+
+
+def iter_scenes(cfg: GenerateConfig, counts: dict[str, int], workers: int = 1):
+    """Yield (split, scene) in memory until each split has ``counts[split]`` scenes, ids
+    assigned. The scenes do not depend on ``workers``."""
+    pool = _pool(workers) if workers > 1 else None
     try:
-        for split in SPLITS:
-            need = int(counts.get(split, 0))
-            run_index = 0
-            got = 0
-            empty_rounds = 0
-            while got < need:
-                # Plan this round from what is missing only (not from the worker count), asking
-                # for ~25 % spare windows because some are skipped.
-                want = need - got + max(1, math.ceil(0.25 * (need - got)))
-                tasks = []
-                for n in plan_round(want, cfg.windows_per_run, len(cfg.junctions)):
-                    tasks.append(RunTask(split, run_index, n))
-                    run_index += 1
-                results = (pool.imap(_worker, [(t, cfg) for t in tasks]) if pool
-                           else map(_worker, [(t, cfg) for t in tasks]))
-                got_before = got
-                for _task, scenes in results:
-                    take = scenes[:max(0, need - got)]
-                    for s in take:
-                        s.scene_id = str(next_id)
-                        next_id += 1
-                        yield split, s
-                    got += len(take)
-                    if on_run is not None:
-                        on_run(len(take))
-                empty_rounds = empty_rounds + 1 if got == got_before else 0
-                if empty_rounds >= 3:
-                    raise RuntimeError(f'{split}: three rounds of runs gave no valid scene '
-                                       '(no AV crossing the junction or no target agent)')
+        def results_of(tasks):
+            args = [(t, cfg) for t in tasks]
+            return pool.imap(_worker, args) if pool is not None else map(_worker, args)
+
+        for split, sid, _task, scene in _drive(cfg, counts, results_of):
+            scene.scene_id = sid
+            yield split, scene
     finally:
         if pool is not None:
             pool.terminate()
             pool.join()
 
 
+def _move_staged(stage: Path, out: Path, split: str, tmp_id: str, sid: str,
+                 intersect_id: str) -> None:
+    """Move one staged scene's files to their final names (and its map if not there yet)."""
+    from copad_dataset.layout import VIEW_DIRS, ground_truth_csv, map_json, traffic_light_csv, \
+        view_csv
+
+    pairs = [(view_csv(stage, v, split, tmp_id), view_csv(out, v, split, sid)) for v in VIEW_DIRS]
+    pairs += [(ground_truth_csv(stage, split, tmp_id), ground_truth_csv(out, split, sid)),
+              (traffic_light_csv(stage, split, tmp_id), traffic_light_csv(out, split, sid))]
+    for src, dst in pairs:
+        if src.is_file():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(src, dst)
+    src_map, dst_map = map_json(stage, intersect_id), map_json(out, intersect_id)
+    if src_map.is_file() and not dst_map.is_file():
+        dst_map.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src_map, dst_map)
+
+
 def generate(out: str | os.PathLike, cfg: GenerateConfig, n_train: int, n_val: int,
              workers: int = 1, progress: bool = True) -> dict:
     """Write ``n_train`` + ``n_val`` scenes under ``out`` (the V2X-Seq-TFD root).
 
-    Returns a summary: scenes per split, seconds, scenes/s, mean agents per scene.
+    With one worker the scenes are written as they come. With several, each worker process also
+    writes its scenes (writing costs about as much as simulating) into a staging folder under
+    ``out``, and this process moves them to their final ids; the files are the same either way.
+    Returns a summary: scenes per split, seconds, scenes/s, agents per scene (ground truth).
     """
     from copad_dataset.writer import write_scene
     from tqdm import tqdm
 
+    out = Path(out)
     counts = {'train': n_train, 'val': n_val}
     total = n_train + n_val
     t0 = time.perf_counter()
     agents = []
     done = {s: 0 for s in SPLITS}
     with tqdm(total=total, unit='scene', disable=not progress, desc='copad-sim') as bar:
-        for split, scene in iter_scenes(cfg, counts, workers):
-            write_scene(out, scene)
-            done[split] += 1
-            agents.append(len(np.unique(scene.ground_truth.track_id)))
-            bar.update(1)
+        if workers <= 1:
+            for split, scene in iter_scenes(cfg, counts):
+                write_scene(out, scene)
+                done[split] += 1
+                agents.append(_n_agents(scene))
+                bar.update(1)
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+            stage_root = Path(tempfile.mkdtemp(prefix='.copad-sim-staging-', dir=out))
+            pool = _pool(workers)
+            try:
+                def results_of(tasks):
+                    return pool.imap(_staging_worker, [(t, cfg, stage_root) for t in tasks])
+
+                for split, sid, task, (tmp_id, intersect_id, n) in _drive(cfg, counts,
+                                                                            results_of):
+                    _move_staged(_stage_dir(stage_root, task), out, split, tmp_id, sid,
+                                 intersect_id)
+                    done[split] += 1
+                    agents.append(n)
+                    bar.update(1)
+            finally:
+                pool.terminate()
+                pool.join()
+                shutil.rmtree(stage_root, ignore_errors=True)
     dt = time.perf_counter() - t0
     return {'scenes': done, 'seconds': dt, 'scenes_per_s': total / dt if dt > 0 else float('inf'),
             'mean_agents': float(np.mean(agents)) if agents else 0.0,

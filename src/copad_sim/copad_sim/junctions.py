@@ -120,10 +120,11 @@ def edges_xml(spec: JunctionSpec) -> str:
               f'bikeLaneWidth="{BIKE_LANE_WIDTH_M}" width="{LANE_WIDTH_M}"')
     lines = ['<edges>']
     for arm in spec.arms:
+        prio = int(round(10 * arm.weight))
         lines.append(f'  <edge id={quoteattr(arm.in_edge)} from={quoteattr(arm.name)} to="C" '
-                     f'numLanes="{arm.lanes_in}" priority="{int(round(10 * arm.weight))}" {common}/>')
+                     f'numLanes="{arm.lanes_in}" priority="{prio}" {common}/>')
         lines.append(f'  <edge id={quoteattr(arm.out_edge)} from="C" to={quoteattr(arm.name)} '
-                     f'numLanes="{arm.lanes_out}" priority="{int(round(10 * arm.weight))}" {common}/>')
+                     f'numLanes="{arm.lanes_out}" priority="{prio}" {common}/>')
     lines.append('</edges>')
     return '\n'.join(lines) + '\n'
 
@@ -155,5 +156,6 @@ def build_network(spec: JunctionSpec, folder: str | os.PathLike) -> Path:
     env.setdefault('SUMO_HOME', str(Path(sumo_bin('netconvert')).parent.parent))
     res = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if res.returncode != 0 or not net.is_file():
-        raise RuntimeError(f'netconvert failed for junction {spec.name!r}:\n{res.stdout}\n{res.stderr}')
+        raise RuntimeError(f'netconvert failed for junction {spec.name!r}:\n'
+                           f'{res.stdout}\n{res.stderr}')
     return net

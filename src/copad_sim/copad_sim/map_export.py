@@ -43,7 +43,8 @@ class MapExport:
     lane_id: dict[str, str]          # SUMO lane id -> map lane id
     #: Signal-controlled map lanes: SUMO lane id -> [(tls id, link index, direction char)].
     controlled: dict[str, list[tuple[str, int, str]]]
-    lane_end: dict[str, tuple[np.ndarray, float]]   # SUMO lane id -> (end point (2,) [m], heading [rad])
+    #: SUMO lane id -> (end point (2,) [m], heading there [rad]).
+    lane_end: dict[str, tuple[np.ndarray, float]]
 
 
 def turn_direction(sumo_dir: str) -> str:
@@ -70,7 +71,7 @@ def _junction_of_internal(lane_id: str) -> str:
 
 
 def export_map(net_path: str | os.PathLike, spec: JunctionSpec) -> MapExport:
-    """Read the network with sumolib and build the :class:`HDMap` of ``spec`` (map id 'hdmap<N>')."""
+    """The :class:`MapExport` (map id 'hdmap<N>') of ``spec``'s network, read with sumolib."""
     import sumolib  # lazily: only map export needs it
 
     net = sumolib.net.readNet(str(net_path), withInternal=True)

@@ -9,7 +9,8 @@ For a window of ``n_steps`` steps (100 = 10 s) starting at ``start_step`` of a r
 4. Tags: the AV's own rows are 'AV'. The TARGET_AGENT is an agent (not the AV) in the AV's range
    and line of sight from the last history step through the whole future (50 steps); moving
    vehicles are preferred over moving others over any. Its future rows are exempt from random
-   missed detections, so its vehicle-view track (one id) has a full future, as in the dataset. Up to ``max_extra_tags`` further such tracks become
+   missed detections, so its vehicle-view track (one id) has a full future, as in the dataset.
+   Up to ``max_extra_tags`` further such agents become
    AGENT_2..AGENT_5; all other rows are 'OTHERS'. Without a target the scene is skipped (None).
    Roadside rows are all 'OTHERS'.
 5. Cooperative view: an ORACLE of the dataset's fused view that uses the true correspondence instead
@@ -24,7 +25,8 @@ For a window of ``n_steps`` steps (100 = 10 s) starting at ``start_step`` of a r
    agent: 'AV', or the tag of the agent's tagged vehicle-view track (TARGET_AGENT / AGENT_n) on all
    of its rows, else 'OTHERS'. from_side is ''.
 
-Every view's rows are sorted by (timestamp, id). Values are rounded like real exports (mm, 1e-4 rad).
+Every view's rows are sorted by (timestamp, id). Values are rounded like real exports (mm,
+1e-4 rad).
 """
 from __future__ import annotations
 
@@ -37,7 +39,7 @@ from copad_dataset.scene import Scene, ViewTracks
 from .conventions import dataset_type
 from .junctions import JunctionSpec
 from .map_export import MapExport
-from .sensors import (Observation, RoadsideSensorConfig, Truth, VehicleSensorConfig,
+from .sensors import (RoadsideSensorConfig, Truth, VehicleSensorConfig,
                       observe_roadside, observe_vehicle, vehicle_visibility)
 from .simulate import SimRecord
 from .traffic_lights import scene_lights

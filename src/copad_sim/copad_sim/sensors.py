@@ -5,13 +5,13 @@ perception + tracking stack would report: which agents are detected at each step
 id, with which noisy box and velocity.
 
 Visibility
-    An agent is a candidate when its centre is within the sensor's range. It is visible when at least
-    one of five rays, from the sensor to the agent's centre and to its four corners, is not blocked
-    by another agent's box (:func:`rays_blocked`, vectorised over rays x boxes).
+    An agent is a candidate when its centre is within the sensor's range. It is visible when at
+    least one of five rays, from the sensor to the agent's centre and to its four corners, is not
+    blocked by another agent's box (:func:`rays_blocked`, vectorised over rays x boxes).
     - AV: every other agent occludes (2-D boxes; the sensor sits at the AV's centre).
     - RSU: a pole at the junction centre; only tall vehicles (height > ``occluder_min_height_m``,
       i.e. trucks and buses) occlude, and in 2.5-D: a ray from the pole top to the target's top is
-      blocked only where it passes through an occluder lower than the occluder's roof.
+      blocked only where it runs through an occluder's box below that occluder's roof.
 Detection
     A visible agent is missed at random with a probability growing from ``p_miss_near`` at 0 m to
     ``p_miss_far`` at full range (quadratically); the scored agents' futures can be exempted.
@@ -20,8 +20,8 @@ Track ids
     two views never coincide. An agent keeps its id across short gaps; after a gap longer than
     ``id_gap_steps`` steps (0.5 s) it gets a new id, as a tracker that lost it would give.
 Noise
-    Position and heading noise are AR(1) in time per agent (correlation ``noise_corr`` per step, like
-    the smooth errors of a tracker) with a standard deviation growing linearly with distance;
+    Position and heading noise are AR(1) in time per agent (correlation ``noise_corr`` per step,
+    like the smooth errors of a tracker) with a standard deviation growing linearly with distance;
     velocity noise is white. Box sizes get a per-track relative error.
     RSU only: the heading is flipped by pi on a fraction ``p_flip`` of the rows, and its velocities
     are biased (scaled by ``vel_scale`` and rotated by ``vel_rot_rad``), the dataset's known quirks.

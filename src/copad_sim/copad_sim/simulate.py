@@ -21,6 +21,8 @@ from .smoothing import (PERSON_JUMP_THRESHOLD_M, PERSON_RAMP_STEPS, repair_jumps
                         smooth_path, smooth_person)
 
 STEP_S = 0.1
+#: SUMO's pedestrian model. 'striping' lets persons wait at red crossings and avoid each other
+#: ('nonInteracting' ignores the signals); its artefacts are repaired in :mod:`copad_sim.smoothing`.
 PED_MODEL = 'striping'
 
 
@@ -57,7 +59,8 @@ class SimRecord:
         return STEP_S * (np.arange(self.n_steps) + 1)
 
 
-def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float, seed: int) -> list[str]:
+def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float,
+                 seed: int) -> list[str]:
     """The SUMO command line of a run (libsumo takes the same arguments as the binary)."""
     return [sumo_bin('sumo'), '--net-file', str(net), '--route-files', str(routes),
             '--step-length', f'{STEP_S}', '--begin', '0', '--end', f'{end_s:.1f}',
@@ -65,7 +68,7 @@ def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float
             '--no-step-log', 'true', '--no-warnings', 'true', '--duration-log.disable', 'true',
             # Teleports and collision teleports would make agents jump: never teleport.
             '--time-to-teleport', '-1', '--collision.action', 'warn',
-            # Continuous lane changes over 3 s instead of SUMO's instantaneous jump to the next lane.
+            # Continuous lane changes over 3 s, not SUMO's instantaneous jump to the next lane.
             '--lanechange.duration', '3',
             '--pedestrian.model', PED_MODEL, '--ignore-route-errors', 'true',
             '--xml-validation', 'never']
@@ -121,13 +124,14 @@ def _record(ls, n_steps: int) -> SimRecord:
         # Subscribe newly inserted agents; their static attributes are read once.
         for vid in ls.simulation.getDepartedIDList():
             ls.vehicle.subscribe(vid, var)
-            register(vid, ls.vehicle.getVehicleClass(vid),
-                     (ls.vehicle.getLength(vid), ls.vehicle.getWidth(vid), ls.vehicle.getHeight(vid)))
+            v = ls.vehicle
+            register(vid, v.getVehicleClass(vid),
+                     (v.getLength(vid), v.getWidth(vid), v.getHeight(vid)))
         for pid in ls.person.getIDList():
             if pid not in index:
                 ls.person.subscribe(pid, var)
-                register(pid, 'pedestrian',
-                         (ls.person.getLength(pid), ls.person.getWidth(pid), ls.person.getHeight(pid)))
+                p = ls.person
+                register(pid, 'pedestrian', (p.getLength(pid), p.getWidth(pid), p.getHeight(pid)))
         for res in (ls.vehicle.getAllSubscriptionResults(), ls.person.getAllSubscriptionResults()):
             if not res:
                 continue

@@ -25,7 +25,7 @@ import numpy as np
 from copad_dataset.scene import TrafficLights
 
 from .map_export import MapExport
-from .simulate import SimRecord, TlsProgram
+from .simulate import STEP_S, SimRecord, TlsProgram
 
 _COLOUR = {'G': 'GREEN', 'g': 'GREEN', 's': 'GREEN', 'y': 'YELLOW', 'Y': 'YELLOW', 'u': 'YELLOW',
            'r': 'RED', 'R': 'RED'}
@@ -96,7 +96,10 @@ def scene_lights(record: SimRecord, mexp: MapExport, steps: np.ndarray,
             p = int(phase[k])
             c2, d2, c3, d3 = nxt[p]
             c[k] = (col[p], c2, c3)
-            r[k] = (-1.0 if constant[p] else round(float(remain_now[k] + extra[p]), 1), d2, d3)
+            # remain_now is 0 at the last step of a phase (SUMO switches after it): +0.1 s makes
+            # remain_1 the time until the first step that shows the next colour.
+            r[k] = (-1.0 if constant[p] else round(float(remain_now[k] + STEP_S + extra[p]), 1),
+                    d2, d3)
         end, heading = mexp.lane_end[sid]
         ts.append(np.asarray(timestamps, dtype=np.float64))
         pos.append(np.repeat(end[None, :], s, axis=0))

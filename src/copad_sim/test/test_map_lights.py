@@ -82,9 +82,9 @@ def test_traffic_lights_of_a_scene(scenes):
                     # While the colour holds, the remaining time counts down by 0.1 s.
                     assert r[k + 1, 0] == pytest.approx(r[k, 0] - 0.1, abs=1e-6)
                 else:
-                    # At a switch, the announced next colour arrives.
+                    # At a switch, the announced next colour arrives for the announced time.
                     assert c[k + 1, 0] == c[k, 1]
                     assert r[k, 0] == pytest.approx(0.1, abs=1e-6)
-                    assert r[k + 1, 0] == pytest.approx(r[k, 1] - 0.1, abs=1e-6)
+                    assert r[k + 1, 0] == pytest.approx(r[k, 1], abs=1e-6)
         # Opposing colours exist (somebody has red while somebody has green) at some step.
         assert {'RED', 'GREEN'} <= set(tl.color[:, 0])

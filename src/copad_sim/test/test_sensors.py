@@ -48,8 +48,9 @@ def test_car_behind_bus_is_occluded_and_beside_it_visible():
     # Without occluders everything is visible; an agent never occludes itself.
     assert visible(np.zeros(2), centre, heading, size, np.zeros(4, bool)).all()
     # Only the 'target' agents are tested.
+    only = np.array([False, True, True, False])
     assert visible(np.zeros(2), centre, heading, size, np.ones(4, bool),
-                   target=np.array([False, True, True, False])).tolist() == [False, False, True, False]
+                   target=only).tolist() == [False, False, True, False]
 
 
 def test_roadside_height_lets_the_pole_see_over_a_bus_at_long_range():

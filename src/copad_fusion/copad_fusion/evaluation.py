@@ -1,0 +1,305 @@
+"""Scoring of fused (or single-view) tracks against the ground truth of synthesized scenes.
+
+``copad-fusion-eval DATASET [--split val] [--online-bag-output ROOT] --json OUT.json
+--markdown OUT.md`` scores, over the history of every scene that has ``Scene.ground_truth``:
+vehicle-only, roadside-only, offline fusion (:func:`offline.fuse_scene`), PP-VIC
+(:func:`ppvic.ppvic_fuse`), the online core fed frame by frame (:func:`run_online`) and,
+optionally, the node's recorded output (a dataset-layout folder whose cooperative-trajectories
+hold the node's rows, e.g. converted from a bag; scored with :func:`score_tracks`).
+
+Metrics of :func:`score_tracks` (per step, tracks are assigned to ground-truth agents by the
+Hungarian algorithm on the centre distance, gated at ``radius`` = 2 m, as in CLEAR-MOT):
+- ``completeness``: share of ground-truth agent-steps with some track within ``radius``;
+- ``rmse``: position RMSE [m] over assigned pairs;
+- ``heading_err_deg``: mean |heading error| modulo pi [deg] over assigned pairs of agents moving
+  at >= 1 m/s (a stopped agent's heading is not observable from motion);
+- ``id_switches``: changes of the track id assigned to an agent between its assigned steps;
+- ``false_tracks``: tracks (ids) never assigned to any agent; ``false_rows``: unassigned rows
+  farther than ``radius`` from every agent; ``duplicate_rows``: unassigned rows within ``radius``
+  of an agent (the same object reported twice, e.g. an unmerged vehicle/roadside pair);
+- ``merges`` / ``wrong_merges``: distinct (car_side_id, road_side_id) provenance pairs of fused
+  rows, and those whose two source ids never belonged to the same ground-truth agent.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from copad_dataset.scene import Scene, ViewTracks
+
+from .association import solve
+from .config import FusionConfig
+from .offline import fuse_scene
+from .online import OnlineFusion
+from .ppvic import ppvic_fuse
+from .tracks import (SOURCE_FUSED, SOURCE_ROADSIDE, batches_from_view, decode_sub_types,
+                     decode_tags, decode_types, numeric_ids)
+
+METHODS = ('vehicle_only', 'roadside_only', 'offline_fusion', 'ppvic', 'online_fusion')
+_COUNTS = ('gt_agent_steps', 'covered', 'assigned', 'sq_err', 'heading_abs_err', 'heading_n',
+           'id_switches', 'tracks', 'false_tracks', 'rows', 'false_rows', 'duplicate_rows',
+           'merges', 'wrong_merges')
+
+
+def _history(view: ViewTracks | None, ts: np.ndarray) -> ViewTracks:
+    if view is None or len(view) == 0 or len(ts) == 0:
+        return ViewTracks()
+    return view.take((view.timestamp > ts[0] - 1e-3) & (view.timestamp < ts[-1] + 1e-3))
+
+
+def score_tracks(scene: Scene, tracks: ViewTracks, *, history_steps: int = 50,
+                 radius: float = 2.0) -> dict:
+    """Raw counts of one scene (sum them over scenes, then :func:`summarize`)."""
+    if scene.ground_truth is None:
+        raise ValueError(f'scene {scene.scene_id} has no ground truth')
+    ts = scene.timestamps()[:history_steps]
+    gt = _history(scene.ground_truth, ts)
+    tr = _history(tracks, ts)
+    g = gt.to_grid(ts)
+    k = tr.to_grid(ts)
+    c = dict.fromkeys(_COUNTS, 0)
+    c['gt_agent_steps'] = int(g.valid.sum())
+    c['tracks'] = k.num_agents
+    c['rows'] = int(k.valid.sum())
+    last_id = np.full(g.num_agents, -1, np.int64)           # last track index assigned per agent
+    ever = np.zeros(k.num_agents, bool)
+    gspeed = np.hypot(g.velocity[..., 0], g.velocity[..., 1])
+    for s in range(len(ts)):
+        a = np.flatnonzero(g.valid[:, s])
+        b = np.flatnonzero(k.valid[:, s])
+        if not len(a) or not len(b):
+            continue
+        d = np.hypot(g.position[a, s, None, 0] - k.position[None, b, s, 0],
+                     g.position[a, s, None, 1] - k.position[None, b, s, 1])      # (A_s, K_s)
+        near = d <= radius
+        c['covered'] += int(near.any(axis=1).sum())
+        res = solve(d, near)
+        ga, tb = a[res.matches[:, 0]], b[res.matches[:, 1]]
+        c['assigned'] += len(ga)
+        c['sq_err'] += float((d[res.matches[:, 0], res.matches[:, 1]] ** 2).sum())
+        moving = gspeed[ga, s] >= 1.0
+        dh = np.abs((g.heading[ga, s] - k.heading[tb, s]) % np.pi)
+        dh = np.minimum(dh, np.pi - dh)
+        c['heading_abs_err'] += float(dh[moving].sum())
+        c['heading_n'] += int(moving.sum())
+        prev = last_id[ga]
+        c['id_switches'] += int(((prev >= 0) & (prev != tb)).sum())
+        last_id[ga] = tb
+        ever[tb] = True
+        un = np.ones(len(b), bool)
+        un[res.matches[:, 1]] = False
+        close = near.any(axis=0)
+        c['duplicate_rows'] += int((un & close).sum())
+        c['false_rows'] += int((un & ~close).sum())
+    # rows at steps without any ground truth agent are false rows as well
+    no_gt = ~g.valid.any(axis=0)
+    c['false_rows'] += int(k.valid[:, no_gt].sum())
+    c['false_tracks'] = int((~ever).sum())
+    # Wrong merges: provenance pairs whose source ids never belonged to one agent.
+    fused = (tr.car_side_id != '') & (tr.road_side_id != '')
+    if fused.any():
+        combos = np.unique(np.stack([tr.car_side_id[fused], tr.road_side_id[fused]], axis=1), axis=0)
+        cv = gt.car_side_id != ''
+        cr = gt.road_side_id != ''
+        truth_v = set(zip(gt.car_side_id[cv].tolist(), gt.track_id[cv].tolist()))
+        truth_r = set(zip(gt.road_side_id[cr].tolist(), gt.track_id[cr].tolist()))
+        agents_v: dict = {}
+        for vid, agent in truth_v:
+            agents_v.setdefault(vid, set()).add(agent)
+        agents_r: dict = {}
+        for rid, agent in truth_r:
+            agents_r.setdefault(rid, set()).add(agent)
+        c['merges'] = len(combos)
+        c['wrong_merges'] = sum(1 for v, r in combos.tolist()
+                                if not (agents_v.get(v, set()) & agents_r.get(r, set())))
+    return c
+
+
+def summarize(c: dict) -> dict:
+    """Rates from summed counts."""
+    def div(a, b):
+        return float(a) / b if b else float('nan')
+    return {
+        'completeness': div(c['covered'], c['gt_agent_steps']),
+        'rmse': float(np.sqrt(div(c['sq_err'], c['assigned']))) if c['assigned'] else float('nan'),
+        'heading_err_deg': float(np.degrees(div(c['heading_abs_err'], c['heading_n']))),
+        'id_switches': int(c['id_switches']),
+        'tracks': int(c['tracks']),
+        'false_tracks': int(c['false_tracks']),
+        'false_rows': int(c['false_rows']),
+        'duplicate_rows': int(c['duplicate_rows']),
+        'duplicate_rate': div(c['duplicate_rows'], c['rows']),
+        'merges': int(c['merges']),
+        'wrong_merges': int(c['wrong_merges']),
+        'gt_agent_steps': int(c['gt_agent_steps']),
+    }
+
+
+def run_online(scene: Scene, config: FusionConfig | None = None, *, latency_steps: int = 0,
+               history_steps: int | None = None) -> ViewTracks:
+    """Feed a scene's history frame by frame through :class:`OnlineFusion`; rows of its output.
+
+    At vehicle frame s the roadside frame observed at step s - ``latency_steps`` is delivered
+    first (a V2X latency of latency_steps * 0.1 s). Output ids are the fused ids as strings;
+    ``car_side_id`` / ``road_side_id`` carry the source ids of each row.
+    """
+    cfg = config or FusionConfig()
+    h = history_steps if history_steps is not None else cfg.offline.history_steps
+    ts = scene.timestamps()[:h]
+    veh = scene.vehicle if scene.vehicle is not None else ViewTracks()
+    inf = scene.infrastructure if scene.infrastructure is not None else ViewTracks()
+    vb = batches_from_view(veh, ts)
+    rb = batches_from_view(inf, ts)
+    names_v = _id_names(veh)
+    names_r = _id_names(inf)
+    fusion = OnlineFusion(cfg, hd_map=scene.hd_map)
+    rows = []
+    for s, stamp in enumerate(ts):
+        j = s - latency_steps
+        if 0 <= j < len(ts):
+            fusion.update_roadside(ts[j], rb[j])
+        f = fusion.update_vehicle(stamp, vb[s])
+        n = len(f)
+        if n == 0:
+            continue
+        t = f.tracks
+        side = np.where(f.source == SOURCE_FUSED, 'fused',
+                        np.where(f.source == SOURCE_ROADSIDE, 'inf', 'veh'))
+        rows.append(ViewTracks(
+            timestamp=np.full(n, stamp), track_id=t.ids.astype(str).astype('<U32'),
+            obj_type=decode_types(t.obj_type), sub_type=decode_sub_types(t.sub_type),
+            tag=decode_tags(t.tag, t.agent_index), position=t.position, size=t.size,
+            heading=t.heading, velocity=t.velocity, vic_tag=np.full(n, '', '<U24'),
+            from_side=side.astype('<U8'),
+            car_side_id=np.where(f.has_vehicle, _names(names_v, f.vehicle_id), '').astype('<U32'),
+            road_side_id=np.where(f.has_roadside, _names(names_r, f.roadside_id), '').astype('<U32')))
+    return ViewTracks.concatenate(rows) if rows else ViewTracks()
+
+
+def _id_names(view: ViewTracks):
+    if len(view) == 0:
+        return np.zeros(0, np.uint64), np.zeros(0, '<U32')
+    num = numeric_ids(view.track_id)
+    u, first = np.unique(num, return_index=True)
+    return u, view.track_id[first]
+
+
+def _names(table, ids):
+    u, names = table
+    if len(u) == 0:
+        return np.full(len(ids), '', '<U32')
+    pos = np.clip(np.searchsorted(u, ids), 0, len(u) - 1)
+    return np.where(u[pos] == ids, names[pos], '')
+
+
+def evaluate_scene(scene: Scene, config: FusionConfig | None = None, *,
+                   node_output: ViewTracks | None = None, latency_steps: int = 0) -> dict:
+    """Raw counts per method for one scene."""
+    cfg = config or FusionConfig()
+    h = cfg.offline.history_steps
+    views = {
+        'vehicle_only': scene.vehicle,
+        'roadside_only': scene.infrastructure,
+        'offline_fusion': fuse_scene(scene, cfg),
+        'ppvic': ppvic_fuse(scene, config=cfg),
+        'online_fusion': run_online(scene, cfg, latency_steps=latency_steps),
+    }
+    if node_output is not None:
+        views['node_output'] = node_output
+    return {name: score_tracks(scene, v if v is not None else ViewTracks(), history_steps=h)
+            for name, v in views.items()}
+
+
+def aggregate(per_scene: list[dict]) -> dict:
+    """Sum the raw counts of several scenes per method, then :func:`summarize`."""
+    total: dict = {}
+    for res in per_scene:
+        for method, c in res.items():
+            acc = total.setdefault(method, dict.fromkeys(_COUNTS, 0))
+            for key in _COUNTS:
+                acc[key] += c[key]
+    return {method: summarize(c) for method, c in total.items()}
+
+
+def markdown_table(summary: dict, n_scenes: int) -> str:
+    cols = ('completeness', 'rmse', 'heading_err_deg', 'id_switches', 'false_tracks',
+            'duplicate_rate', 'merges', 'wrong_merges')
+    lines = [f'Fusion quality over the history ({n_scenes} scenes, scored against ground truth; '
+             'assignment radius 2 m)', '',
+             '| method | ' + ' | '.join(cols) + ' |',
+             '|---|' + '---|' * len(cols)]
+    for method, m in summary.items():
+        vals = []
+        for c in cols:
+            v = m[c]
+            vals.append(f'{v:.4f}' if isinstance(v, float) else str(v))
+        lines.append(f'| {method} | ' + ' | '.join(vals) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def _evaluate_one(args):
+    root, split, scene_id, bag_root, latency = args
+    from copad_dataset.reader import read_scene
+    scene = read_scene(root, split, scene_id)
+    if scene.ground_truth is None:
+        return None
+    node = None
+    if bag_root is not None:
+        node_scene = read_scene(bag_root, split, scene_id)
+        node = node_scene.cooperative
+    return evaluate_scene(scene, node_output=node, latency_steps=latency)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(
+        prog='copad-fusion-eval',
+        description='Score vehicle-only, roadside-only, offline fusion, PP-VIC and online fusion '
+                    'against the ground truth of synthesized V2X-Seq-layout scenes.')
+    p.add_argument('dataset', help='dataset root in the V2X-Seq-TFD layout (with ground truth)')
+    p.add_argument('--split', default='val')
+    p.add_argument('--online-bag-output', default=None, metavar='ROOT',
+                   help="dataset-layout folder whose cooperative-trajectories are the node's "
+                        'recorded output (converted from its bag); scored as node_output')
+    p.add_argument('--latency-steps', type=int, default=0,
+                   help='roadside delivery delay for the online run, in 0.1 s steps')
+    p.add_argument('--max-scenes', type=int, default=None)
+    p.add_argument('--workers', type=int, default=1)
+    p.add_argument('--json', required=True, help='output JSON file')
+    p.add_argument('--markdown', required=True, help='output markdown file')
+    a = p.parse_args(argv)
+    from copad_dataset.layout import list_scenes
+    scenes = list(list_scenes(a.dataset, a.split))
+    if a.max_scenes is not None:
+        scenes = scenes[:a.max_scenes]
+    jobs = [(a.dataset, a.split, sid, a.online_bag_output, a.latency_steps) for sid in scenes]
+    results = []
+    if a.workers > 1:
+        import multiprocessing as mp
+        with mp.get_context('spawn').Pool(a.workers) as pool:
+            for r in tqdm(pool.imap_unordered(_evaluate_one, jobs, chunksize=4), total=len(jobs),
+                          desc='evaluate', unit='scene'):
+                if r is not None:
+                    results.append(r)
+    else:
+        for job in tqdm(jobs, desc='evaluate', unit='scene'):
+            r = _evaluate_one(job)
+            if r is not None:
+                results.append(r)
+    if not results:
+        print('no scene with ground truth found', file=sys.stderr)
+        return 1
+    summary = aggregate(results)
+    Path(a.json).write_text(json.dumps({'split': a.split, 'scenes': len(results),
+                                        'methods': summary}, indent=2))
+    Path(a.markdown).write_text(markdown_table(summary, len(results)))
+    print(markdown_table(summary, len(results)))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,15 @@
+# Config of the shipped checkpoint (copad_predictor/checkpoints/copad_sim.pt): the paper's
+# architecture (KF fusion, PTA, mode attention, 2 anchors) at a compact width, so that it trains
+# on 2 CPU cores within the budget of tools/train_checkpoint.sh. The paper-sized default
+# (hidden 128, ~3 M parameters) is CoPADConfig() itself.
+hidden_dim: 64
+step_dim: 64
+edge_dim: 16
+num_heads: 4
+num_graph_layers: 1
+num_pta_layers: 1
+num_global_layers: 2
+num_mode_layers: 2
+num_mixer_layers: 2
+max_lane_vectors: 300
+batch_size: 4

@@ -1,0 +1,142 @@
+"""CLIs on a tiny synthetic dataset written in the real layout: train / resume / time budget,
+eval (JSON, markdown, plots), ablate, a 2-process torchrun (gloo) run, and the benchmarks."""
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from copad_dataset.writer import write_scene
+
+TINY_YAML = """hidden_dim: 16
+step_dim: 16
+edge_dim: 8
+num_heads: 2
+ffn_ratio: 2
+num_graph_layers: 1
+num_pta_layers: 1
+pta_kp: 4
+num_global_layers: 1
+num_mode_layers: 1
+num_mixer_layers: 1
+max_lane_vectors: 64
+batch_size: 2
+"""
+
+
+@pytest.fixture(scope='module')
+def dataset(tmp_path_factory):
+    from copad_predictor.synthetic import make_scene
+    root = tmp_path_factory.mktemp('v2x')
+    for i in range(6):
+        write_scene(root, make_scene(3 + i % 3, seed=i, scene_id=f'{i:04d}',
+                                     split='val' if i >= 4 else 'train'))
+    cfg = root / 'tiny.yaml'
+    cfg.write_text(TINY_YAML)
+    return root, cfg
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_train_resume_and_time_budget(dataset, tmp_path):
+    from copad_predictor.train import main
+    root, cfg = dataset
+    run = tmp_path / 'run'
+    common = ['--data', str(root), '--out', str(run), '--config', str(cfg),
+              '--cache-dir', str(tmp_path / 'cache')]
+    assert main(common + ['--epochs', '1']) == 0
+    rows = _rows(run / 'metrics.csv')
+    assert len(rows) == 1 and rows[0]['complete'] == 'True' and rows[0]['val_minFDE']
+    assert (run / 'last.pt').is_file() and (run / 'best.pt').is_file()
+    # Resume to 2 epochs: the first is not redone.
+    assert main(['--data', str(root), '--out', str(run), '--epochs', '2', '--resume',
+                 '--cache-dir', str(tmp_path / 'cache')]) == 0
+    rows = _rows(run / 'metrics.csv')
+    assert [r['epoch'] for r in rows] == ['1', '2']
+    assert float(rows[1]['lr']) == pytest.approx(1.5e-4)     # cosine over the new length
+    ck = torch.load(run / 'last.pt', weights_only=False)
+    assert ck['epoch'] == 2 and ck['config']['hidden_dim'] == 16
+    # A zero time budget stops after one step with a resumable checkpoint.
+    run2 = tmp_path / 'run2'
+    c2 = ['--data', str(root), '--out', str(run2), '--config', str(cfg), '--no-cache']
+    assert main(c2 + ['--epochs', '1', '--time-budget-min', '0']) == 0
+    ck = torch.load(run2 / 'last.pt', weights_only=False)
+    assert ck['epoch'] == 0 and ck['step_in_epoch'] == 1
+    assert _rows(run2 / 'metrics.csv')[-1]['complete'] == 'False'
+    assert main(c2 + ['--epochs', '1', '--resume']) == 0
+    ck = torch.load(run2 / 'last.pt', weights_only=False)
+    assert ck['epoch'] == 1 and ck['step_in_epoch'] == 0
+    # Resuming with a different config names the field.
+    from copad_predictor.config import ConfigMismatchError
+    with pytest.raises(ConfigMismatchError, match='num_anchors'):
+        main(c2 + ['--resume', '--set', 'num_anchors=3'])
+
+
+def test_eval_outputs(dataset, tmp_path):
+    from copad_predictor.evaluate import main as eval_main
+    from copad_predictor.train import main
+    root, cfg = dataset
+    run = tmp_path / 'run'
+    main(['--data', str(root), '--out', str(run), '--config', str(cfg), '--epochs', '1',
+          '--no-cache'])
+    out = tmp_path / 'eval'
+    assert eval_main(['--data', str(root), '--checkpoint', str(run / 'best.pt'), '--json',
+                      str(out / 'm.json'), '--markdown', str(out / 'm.md'), '--plot', '1',
+                      '--plot-dir', str(out / 'plots'), '--no-cache']) == 0
+    res = json.loads((out / 'm.json').read_text())
+    for method in ('model', 'constant_velocity'):
+        for group in ('target', 'all'):
+            assert set(res[method][group]) == {'minADE', 'minFDE', 'MR', 'count'}
+    assert res['model']['target']['count'] == 2 and res['ground_truth'] == 'vehicle-side future'
+    assert res['constant_velocity']['target']['minFDE'] < res['model']['target']['minFDE']
+    assert 'TARGET_AGENT' in (out / 'm.md').read_text()
+    pngs = list((out / 'plots').glob('*.png'))
+    assert len(pngs) == 1 and pngs[0].stat().st_size > 10_000
+
+
+def test_ablate_subset(dataset, tmp_path):
+    from copad_predictor.ablate import main
+    root, cfg = dataset
+    out = tmp_path / 'abl'
+    assert main(['--data', str(root), '--out', str(out), '--config', str(cfg), '--epochs', '1',
+                 '--rows', 'none', 'kf-no-pta', '--cache-dir', str(tmp_path / 'cache')]) == 0
+    res = json.loads((out / 'ablation.json').read_text())
+    assert [r['row'] for r in res] == ['none', 'kf-no-pta']
+    assert res[0]['config']['fusion'] == 'none' and res[1]['config']['pta'] is False
+    assert 'kf-no-pta' in (out / 'ablation.md').read_text()
+
+
+def test_torchrun_two_processes(dataset, tmp_path):
+    root, cfg = dataset
+    run = tmp_path / 'ddp'
+    env = dict(os.environ, OMP_NUM_THREADS='1',
+               PYTHONPATH=os.pathsep.join(sys.path))
+    cmd = [sys.executable, '-m', 'torch.distributed.run', '--standalone', '--nproc_per_node', '2',
+           '-m', 'copad_predictor.train', '--data', str(root), '--out', str(run), '--config',
+           str(cfg), '--epochs', '1', '--threads', '1', '--no-cache']
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert '2 process(es)' in p.stderr
+    rows = _rows(run / 'metrics.csv')
+    assert len(rows) == 1 and int(rows[0]['val_count']) == 2   # val sums over both ranks
+    assert (run / 'last.pt').is_file()
+
+
+def test_bench_functions_tiny():
+    from copad_predictor import bench
+    from copad_predictor.config import tiny_config
+    cfg = tiny_config()
+    fwd = bench.bench_forward(cfg, agents=(4, 8), lanes=40, threads=1, repeats=3,
+                              subprocess_memory=False)
+    assert set(fwd['results'][0]) >= {'agents', 'p50_ms', 'p99_ms', 'peak_rss_delta_mb'}
+    pre = bench.bench_preprocess(cfg, scenes=2, agents=5)
+    assert pre['kf']['mean_ms'] > 0
+    thr = bench.bench_train_throughput(cfg, scenes=4, batch_size=2, steps=2, threads=1)
+    assert thr['scenes_per_s'] > 0
