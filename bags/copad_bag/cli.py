@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='give up waiting for subscribers after S seconds (default: 10)')
     pl.add_argument('--delay', type=_non_negative, default=0.0, metavar='S',
                     help='sleep S seconds after creating the publishers')
+    pl.add_argument('--linger', type=_non_negative, default=0.5, metavar='S',
+                    help='at the end, wait up to S seconds until reliable subscribers '
+                         'acknowledged the last messages (default: 0.5)')
     pl.add_argument('--summary-json', metavar='FILE', help='also write the summary as JSON')
     pl.add_argument('--progress', action='store_true', help='show a progress bar')
 
@@ -145,7 +148,8 @@ def _play(a, ros_args) -> int:
     from .player import PlayOptions, play
     opt = PlayOptions(rate=a.rate, loop=a.loop, start_s=a.start, duration_s=a.duration,
                       topics=a.topics, clock_hz=a.clock, wait_for_subscribers=a.wait_for_subscribers,
-                      wait_timeout_s=a.wait_timeout, delay_s=a.delay, max_loops=a.loops,
+                      wait_timeout_s=a.wait_timeout, delay_s=a.delay, linger_s=a.linger,
+                      max_loops=a.loops,
                       progress=a.progress, ros_args=ros_args)
     play(a.bags, opt, summary_json=a.summary_json)
     return 0

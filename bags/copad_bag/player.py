@@ -41,6 +41,7 @@ class PlayOptions:
     wait_for_subscribers: int = 0        # wait until every publisher has this many subscribers
     wait_timeout_s: float = 10.0
     delay_s: float = 0.0                 # sleep after creating the publishers
+    linger_s: float = 0.5                # at the end, wait this long at most for acknowledgements
     max_loops: int | None = None         # with loop: stop after this many passes
     progress: bool = False
     ros_args: list[str] = field(default_factory=list)
@@ -186,16 +187,18 @@ class Player:
         self.summary.wall_s = time.monotonic() - t_begin
         return self.summary
 
-    def _flush(self, pubs, timeout_s: float = 2.0) -> None:
-        """Before the publishers go away: wait (bounded) until reliable subscribers acknowledged
-        everything, so the last messages are not lost when the player exits."""
+    def _flush(self, pubs) -> None:
+        """Before the publishers go away: give reliable subscribers up to ``linger_s`` to
+        acknowledge everything (returns early when they did), so the last messages of the bag are
+        not lost when the player exits right after publishing them. (Fast DDS acknowledges on its
+        heartbeat, about 1-2 s later, so a full wait would make every play that much longer.)"""
         from rclpy.duration import Duration
-        deadline = time.monotonic() + timeout_s
-        for pub in pubs.values():
-            left = deadline - time.monotonic()
-            if left <= 0 or self.stop.is_set():
-                break
-            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        deadline = time.monotonic() + self.opt.linger_s
+        pending = list(pubs.values())
+        while pending and time.monotonic() < deadline and not self.stop.is_set():
+            pending = [p for p in pending if not p.wait_for_all_acked(Duration(nanoseconds=0))]
+            if pending:
+                self.stop.wait(0.01)
 
     def _make_publishers(self, node) -> dict:
         pubs = {}
