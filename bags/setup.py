@@ -13,6 +13,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob(PACKAGE + '/config/*.yaml')),
+        # The committed sample bag (copad_testing.nodes.sample_bag finds it here in a ROS install).
+        ('share/' + PACKAGE + '/sample/sample.mcap', glob('sample/sample.mcap/*')),
     ],
     package_data={PACKAGE: ['config/*.yaml', 'data/*', 'py.typed']},
     include_package_data=True,

@@ -1,57 +1,111 @@
-"""copad-predictor-node as a separate process, fed hand-made fused frames."""
+"""copad-predictor-node as a separate process, fed hand-made fused frames (copad_testing)."""
+import time
+
 import numpy as np
 import pytest
 
-from copad_testing import pid_exists
+from copad_testing.assertions import stamp_ns
+from copad_testing import (assert_every_agent_predicted, assert_probabilities_sum_to_one,
+                           make_tracks, pid_exists, publish_frames, start_predictor,
+                           straight_line_frames)
 
 pytestmark = pytest.mark.integration
 STEP = 100_000_000
 T0 = 1_626_155_000 * 10**9
 
 
-def fused_frame(k, ids, *, frame_id='map', x0=419000.0):
-    from copad_msgs_py.arrays import TrackArrays
-    from copad_msgs_py.convert import arrays_to_track_array
-    ids = np.asarray(ids, np.uint64)
-    a = TrackArrays.empty(len(ids), stamp_ns=T0 + k * STEP, frame_id=frame_id)
-    a.id[:] = ids
-    a.source[:] = 3
-    a.type[:] = 1
-    a.sub_type[:] = 1
-    a.position[:, 0] = x0 + 1.0 * k          # 10 m/s along x
-    a.position[:, 1] = 4730000.0 + 4.0 * np.arange(len(ids))
-    a.velocity[:, 0] = 10.0
-    a.size[:] = (4.5, 1.9, 1.6)
-    return arrays_to_track_array(a)
-
-
-def start_predictor(ros_isolation, *extra):
-    return ros_isolation.processes.start(
-        'predictor', ['copad-predictor-node', '--ros-args', '-p', 'checkpoint:=none', *extra])
-
-
-def test_cv_fallback_predicts_every_agent_and_stops_on_sigterm(ros_isolation, ros_client):
+def subscribe(ros_client):
     from copad_msgs.msg import PredictionArray, TrackArray
+    from diagnostic_msgs.msg import DiagnosticArray
     from visualization_msgs.msg import MarkerArray
-    preds = ros_client.collect('/v2x/predictions', PredictionArray)
-    markers = ros_client.collect('/v2x/predictions/markers', MarkerArray)
-    pub = ros_client.publisher('/v2x/fused/tracks', TrackArray)
-    node = start_predictor(ros_isolation)
-    ros_client.wait_for_subscribers(pub, timeout=20)
-    for k in range(5):
-        pub.publish(fused_frame(k, [11, 12, 13]))
-        import time
-        time.sleep(0.1)
-    got = preds.wait_for(1, timeout=10, predicate=lambda m: len(m.agents) == 3)
-    last = got[-1]
-    assert sorted(a.track_id for a in last.agents) == [11, 12, 13]
-    for agent in last.agents:
-        assert len(agent.modes) == 6
-        assert all(len(m.positions) == 50 for m in agent.modes)
-        assert abs(sum(m.probability for m in agent.modes) - 1.0) < 1e-5
-    # constant velocity: 10 m/s -> 5 s later 50 m ahead of the last observed position
-    stamps = {(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) for m in preds.messages}
-    assert stamps <= {T0 + k * STEP for k in range(5)}
-    markers.wait_for(1, timeout=5)
+    return dict(preds=ros_client.collect('/v2x/predictions', PredictionArray),
+                markers=ros_client.collect('/v2x/predictions/markers', MarkerArray),
+                diag=ros_client.collect('/diagnostics', DiagnosticArray),
+                pub=ros_client.publisher('/v2x/fused/tracks', TrackArray))
+
+
+def ready(ros_client, t):
+    ros_client.wait_for_subscribers(t['pub'], timeout=20)
+    ros_client.wait_for_publishers('/v2x/predictions', timeout=20)
+    time.sleep(0.3)
+
+
+def test_cv_fallback_predicts_every_agent_then_stops_on_sigterm(ros_isolation, ros_client):
+    t = subscribe(ros_client)
+    node = start_predictor(ros_isolation, {'checkpoint': 'none'})
+    ready(ros_client, t)
+    frames = straight_line_frames(6, [11, 12, 13], source=3)
+    publish_frames(t['pub'], frames)
+    t['preds'].wait_for(1, timeout=10, predicate=lambda m: len(m.agents) == 3)
+    time.sleep(0.3)
+    preds = t['preds'].messages
+    assert_every_agent_predicted(preds, frames)
+    assert_probabilities_sum_to_one(preds)
+    last = preds[-1]
+    assert last.model == 'constant_velocity'
+    # 10 m/s along x: the 50th point (5 s) lies 50 m ahead of the last observed position
+    end = last.agents[0].modes[0].positions[-1]
+    assert abs(end.x - (frames[-1].tracks[0].position.x + 50.0)) < 1e-6
+    t['markers'].wait_for(1, timeout=5)
+    m = t['markers'].messages[-1].markers
+    assert m[0].action == m[0].DELETEALL and len(m) == 1 + 3 * 6
     assert ros_isolation.processes.stop(node) == 0, node.output()
     assert not pid_exists(node.pid)
+
+
+def test_bad_messages_on_every_input_do_not_stop_the_node(ros_isolation, ros_client):
+    from copad_msgs.msg import LaneMap, TrafficLightArray
+    from copad_msgs_py.diagnostics import values_of
+    t = subscribe(ros_client)
+    from copad_testing.ros import LATCHED_QOS
+    map_pub = ros_client.publisher('/v2x/map', LaneMap, LATCHED_QOS)
+    light_pub = ros_client.publisher('/v2x/traffic_lights', TrafficLightArray)
+    node = start_predictor(ros_isolation, {'checkpoint': 'none', 'diagnostics_period_s': 0.2,
+                                           'max_agents': 512})
+    ready(ros_client, t)
+    ros_client.wait_for_subscribers(map_pub, timeout=10)
+    ros_client.wait_for_subscribers(light_pub, timeout=10)
+    good = straight_line_frames(20, [1, 2], source=3)
+    publish_frames(t['pub'], good[:5])
+    nan = make_tracks(T0 + 5 * STEP, [1, 2], [[np.nan, 0.0], [419000.5, 4730008.0]], source=3)
+    publish_frames(t['pub'], [nan])
+    huge = make_tracks(T0 + 6 * STEP, np.arange(10_000), np.zeros((10_000, 2)) + 419000.0, source=3)
+    publish_frames(t['pub'], [huge])
+    t['pub'].publish(b'\x00\x01 definitely not a TrackArray')   # malformed bytes on the wire
+    bad_map = LaneMap()
+    from copad_msgs.msg import LaneSegment
+    bad_map.lanes = [LaneSegment(id='x', turn_direction=99)]
+    map_pub.publish(bad_map)
+    lights = TrafficLightArray()
+    from copad_msgs.msg import TrafficLight
+    lights.lights = [TrafficLight(colors=[9, 9, 9])]
+    light_pub.publish(lights)
+    publish_frames(t['pub'], good[7:])
+    t['preds'].wait_for(1, timeout=10, predicate=lambda m: stamp_ns(m) == T0 + 19 * STEP
+                        and len(m.agents) == 2)
+    assert node.alive(), node.output()
+    time.sleep(0.5)
+    values = values_of(t['diag'].messages[-1])['copad_predictor: prediction']
+    assert int(values['dropped_tracks']) >= 1 + (10_000 - 512)   # the NaN track and the cap
+    assert int(values['bad_map']) == 1 and int(values['bad_lights']) == 1
+    assert ros_isolation.processes.stop(node) == 0
+
+
+def test_parameters_change_behaviour(ros_isolation, ros_client, tmp_path):
+    t = subscribe(ros_client)
+    params = tmp_path / 'predictor.yaml'
+    params.write_text('copad_predictor:\n  ros__parameters:\n    publish_markers: false\n'
+                      '    checkpoint: none\n')
+    node = start_predictor(ros_isolation, {'min_history_steps': 8}, params_file=params)
+    ready(ros_client, t)
+    frames = straight_line_frames(12, [5], source=3)
+    publish_frames(t['pub'], frames)
+    got = t['preds'].wait_for(1, timeout=10, predicate=lambda m: len(m.agents) == 1)
+    first = min(got, key=stamp_ns)
+    # -p min_history_steps:=8: nothing predicted before the 8th frame
+    early = [len(m.agents) for m in t['preds'].messages if stamp_ns(m) < stamp_ns(frames[7])]
+    assert early and not any(early), early
+    assert stamp_ns(first) == stamp_ns(frames[7])
+    # params file: publish_markers false
+    assert t['markers'].messages == []
+    assert ros_isolation.processes.stop(node) == 0

@@ -15,7 +15,7 @@ import shutil
 from contextlib import contextmanager
 from pathlib import Path
 
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 
@@ -49,16 +49,22 @@ def bag_file_name(out: str | os.PathLike, storage: str) -> str:
 
 
 @contextmanager
-def atomic_bag_writer(out: str | os.PathLike, *, storage: str = 'mcap', force: bool = False):
+def atomic_bag_writer(out: str | os.PathLike, *, storage: str = 'mcap', force: bool = False,
+                      compress: bool = False):
     """Context manager yielding an open rosbags :class:`Writer` whose bag appears at ``out`` only
-    when the block finished without an exception."""
+    when the block finished without an exception. ``compress``: zstd-compressed mcap chunks
+    (readable by every mcap reader, rosbag2's included); mcap only."""
     if storage not in STORAGES:
         raise BagError(f'unknown storage {storage!r}; known: {", ".join(STORAGES)}')
+    if compress and storage != 'mcap':
+        raise BagError('compression is supported for mcap storage only')
     out = check_target(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_root = out.parent / f'.{out.name}.partial-{os.getpid()}-{secrets.token_hex(3)}'
     tmp_root.mkdir()
     writer = Writer(tmp_root / out.name, version=9, storage_plugin=STORAGES[storage])
+    if compress:
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     try:
         writer.open()
         yield writer

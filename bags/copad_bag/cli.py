@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
                         'than their header stamp (default: 0)')
     c.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                    help='rosbag2 storage (default: mcap)')
+    c.add_argument('--compress', action='store_true',
+                   help='zstd-compressed mcap chunks (smaller; any mcap reader reads them)')
     c.add_argument('--scene-gap', type=_non_negative, default=0.5, metavar='S',
                    help='bag time between the last message of a scene and the first of the next '
                         '(default: 0.5)')
@@ -135,7 +137,8 @@ def _convert(a) -> int:
     res = convert_dataset(a.dataset, a.out, split=a.split, scene_ids=a.scenes,
                           infra_latency_s=a.infra_latency, storage=a.storage, force=a.force,
                           scene_gap_s=a.scene_gap, frame_id=a.frame_id,
-                          progress=not a.no_progress, strict=a.strict, report=report)
+                          progress=not a.no_progress, strict=a.strict, report=report,
+                          compress=a.compress)
     print(f'wrote {res.out}: {len(res.scenes)} scene(s), {res.messages} messages '
           f'in {res.elapsed_s:.2f} s ({len(res.scenes) / max(res.elapsed_s, 1e-9):.1f} scenes/s)')
     for topic, n in res.counts.items():

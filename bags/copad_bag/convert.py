@@ -123,7 +123,7 @@ def scene_messages(scene, *, infra_latency_ns: int = 0, frame_id: str = 'map', s
 def convert_dataset(dataset_dir, out, *, split: str = 'val', scene_ids=None,
                     infra_latency_s: float = 0.0, storage: str = 'mcap', force: bool = False,
                     scene_gap_s: float = 0.5, frame_id: str = 'map', progress: bool = True,
-                    strict: bool = False, report=None) -> ConvertResult:
+                    strict: bool = False, report=None, compress: bool = False) -> ConvertResult:
     """Convert scenes of ``dataset_dir`` (the V2X-Seq-TFD folder) into one bag at ``out``.
 
     ``scene_ids``: the scenes in this order (default: every scene of the split, sorted).
@@ -158,7 +158,7 @@ def convert_dataset(dataset_dir, out, *, split: str = 'val', scene_ids=None,
     counts = {topic: 0 for topic in T.TOPIC_TYPES}
     scenes_meta: list[dict] = []
 
-    with atomic_bag_writer(out, storage=storage, force=force) as writer:
+    with atomic_bag_writer(out, storage=storage, force=force, compress=compress) as writer:
         conns = {topic: writer.add_connection(topic, msgtype, typestore=store,
                                               offered_qos_profiles=[T.TOPIC_QOS[topic]])
                  for topic, msgtype in T.TOPIC_TYPES.items()}

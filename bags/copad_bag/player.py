@@ -10,12 +10,19 @@ publishers (the latched map: reliable + transient local, depth 1; see
 Several bags are merged by bag time. ``--start S`` skips the first S seconds of bag time; the last
 skipped message of every latched topic is still published first, so late-joining nodes get the
 map. ``--loop`` restarts from the beginning after the end, with a new ``t0``: stamps and /clock
-repeat, so subscribers see them jump backwards once per loop. ``--clock [HZ]`` generates /clock
-from the bag time at HZ per wall-clock second (the bag's own /clock topic is then not played);
-without it a recorded /clock topic (as converted bags have) is played like any other topic.
+repeat, so subscribers see them jump backwards once per loop.
+
+/clock: without ``--clock`` a recorded /clock topic (converted bags have one) is played like any
+other topic. ``--clock [HZ]`` instead generates /clock at HZ per wall-clock second (the bag's own
+/clock is then not played). The generated time is the bag time, except in bags made by
+``copad-bag convert``: there it is the observation (stamp) time of the scene being played (bag
+time minus the scene's shift from the scene table in the metadata), i.e. the same time base as
+the recorded /clock and the header stamps, so ``now() - header.stamp`` stays meaningful in every
+scene; between two scenes it keeps the previous scene's time base, then jumps.
 """
 from __future__ import annotations
 
+import bisect
 import heapq
 import json
 import sys
@@ -116,6 +123,13 @@ class Player:
             self.play_topics = sorted(self.topic_types)
         if self.opt.clock_hz is not None and T.CLOCK in self.play_topics:
             self.play_topics.remove(T.CLOCK)     # generated instead
+        # Scene table of converted bags: (bag start, bag - stamp) to generate /clock in stamp time.
+        self.scene_shifts: list[tuple[int, int]] = []
+        for p in self.paths:
+            with Bag(p) as bag:
+                self.scene_shifts += [(int(sc['bag_start_ns']), int(sc['bag_minus_stamp_ns']))
+                                      for sc in bag.scenes()]
+        self.scene_shifts.sort()
         self.summary = PlaySummary()
 
     # ------------------------------------------------------------------ messages
@@ -141,6 +155,11 @@ class Player:
                     if r.topic not in last or r.bag_ns >= last[r.topic].bag_ns:
                         last[r.topic] = r
         return sorted(last.values(), key=lambda r: r.bag_ns)
+
+    def clock_time(self, bag_ns: int) -> int:
+        """Generated /clock value at bag time ``bag_ns`` (see the module doc)."""
+        k = bisect.bisect_right(self.scene_shifts, (bag_ns, 2**63)) - 1
+        return bag_ns - (self.scene_shifts[k][1] if k >= 0 else 0)
 
     # ------------------------------------------------------------------ timing
     def _sleep_until(self, deadline_ns: int) -> bool:
@@ -272,9 +291,9 @@ class Player:
             while clock_pub is not None and next_tick <= deadline:
                 if not self._sleep_until(next_tick):
                     return
-                bag_now = start_ns + int((next_tick - t0) * rate)
-                clock_pub.publish(Clock(clock=Time(sec=bag_now // 1_000_000_000,
-                                                   nanosec=bag_now % 1_000_000_000)))
+                now = self.clock_time(start_ns + int((next_tick - t0) * rate))
+                clock_pub.publish(Clock(clock=Time(sec=now // 1_000_000_000,
+                                                   nanosec=now % 1_000_000_000)))
                 s.clock_published += 1
                 next_tick += period_ns
             if not self._sleep_until(deadline):

@@ -143,7 +143,7 @@ def test_loop_repeats_and_generated_clock(ros_isolation, ros_client, tiny_bag):
     tracks = ros_client.collect(T.VEHICLE_TRACKS, TrackArray)
     clock = ros_client.collect(T.CLOCK, Clock)
     expected = [stamp_ns(m.header) for _, m in _bag_messages(tiny_bag, T.VEHICLE_TRACKS)]
-    start = Bag(tiny_bag).start_ns
+    s1, s2 = Bag(tiny_bag).scenes()
     proc = _play(ros_isolation, tiny_bag, '--rate', 10, '--loop', '--loops', 2, '--clock', 100,
                  '--topics', T.VEHICLE_TRACKS, '--wait-for-subscribers', 1)
     tracks.wait_for(2 * len(expected), timeout=30)
@@ -151,13 +151,16 @@ def test_loop_repeats_and_generated_clock(ros_isolation, ros_client, tiny_bag):
     assert 'in 2 pass(es)' in out
     assert [stamp_ns(m.header) for m in tracks.messages] == expected + expected   # jumps back
     values = np.array([m.clock.sec * 10**9 + m.clock.nanosec for m in clock.messages])
-    # Generated from bag time (not the bag's 10 Hz /clock): 100 Hz wall at rate 10 = 0.1 s steps
-    # of bag time, starting at the bag start, once per pass.
-    assert (values >= start).all()
-    jumps = np.flatnonzero(np.diff(values) < 0)
-    assert len(jumps) == 1
-    for part in (values[:jumps[0] + 1], values[jumps[0] + 1:]):
-        assert part[0] == start and np.median(np.diff(part)) == 100_000_000
+    # Generated, not the bag's 10 Hz /clock: 100 Hz wall at rate 10 = 0.1 s steps, in the stamp
+    # time of the scene being played: it jumps at each scene boundary (backwards: the 2nd scene's
+    # stamps lie before the 1st's) and at the restart (forwards, to the 1st scene again).
+    assert values[0] == s1['stamp_start_ns']
+    jumps = np.flatnonzero(np.diff(values) != 100_000_000)
+    assert len(jumps) == 3 and (np.diff(values)[jumps] < 0).tolist() == [True, False, True]
+    parts = np.split(values, jumps + 1)
+    gap = 500_000_000
+    for part, s in zip(parts, (s1, s2, s1, s2)):
+        assert part[0] == s['stamp_start_ns'] and part[-1] <= s['stamp_end_ns'] + gap
 
 
 def test_play_errors(cli, tiny_bag, tmp_path):

@@ -84,10 +84,13 @@ class OfflineConfig:
     """Scene fusion of the paper (:mod:`copad_fusion.offline`)."""
 
     history_steps: int = 50            # grid steps fused (the future is never fused)
-    #: 'scene': match on the scene's first and last history timestamps (the paper);
-    #: 'overlap': on the first and last step the two tracks have in common.
+    #: 'scene': match on the scene's first and last history timestamps (the paper), a pair seen
+    #: together at neither falling back to its first/last common step; 'scene_strict': without
+    #: that fall-back; 'overlap': always the first and last step the two tracks have in common.
     anchor_mode: str = 'scene'
     include_future: bool = True        # copy the vehicle-side future rows into the fused view
+    #: Second matching rounds that absorb a source tracker's id switch (see offline._groups).
+    stitch: bool = True
     roadside_id_prefix: str = 'inf-'   # id prefix of roadside-only tracks
 
 
@@ -245,8 +248,9 @@ class FusionConfig:
         """Raise ValueError on values that cannot work."""
         if self.cost.metric not in ('euclidean', 'mahalanobis'):
             raise ValueError(f"cost.metric must be 'euclidean' or 'mahalanobis', got {self.cost.metric!r}")
-        if self.offline.anchor_mode not in ('scene', 'overlap'):
-            raise ValueError(f"offline.anchor_mode must be 'scene' or 'overlap', got {self.offline.anchor_mode!r}")
+        if self.offline.anchor_mode not in ('scene', 'scene_strict', 'overlap'):
+            raise ValueError("offline.anchor_mode must be 'scene', 'scene_strict' or 'overlap', "
+                             f'got {self.offline.anchor_mode!r}')
         if self.gate.max_distance <= 0 or self.gate.max_mahalanobis <= 0:
             raise ValueError('gates must be positive')
         if self.online.keep_gate_factor < 1.0:

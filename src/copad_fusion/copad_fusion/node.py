@@ -26,6 +26,7 @@ from copad_msgs.msg import LaneMap, TrackArray
 from copad_msgs_py import convert
 from copad_msgs_py.arrays import NO_TRACK, TrackArrays
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.spin import spin_resilient
 from copad_msgs_py.stats import LatencyStats, RateMeter
 
 #: Input tracks: reliable with a short queue; a late frame is worth less than the newest one.
@@ -253,13 +254,17 @@ class FusionNode(Node):
                                          hardware_id='copad_fusion'))
         self.diag.publish(statuses)
 
+    def count_callback_error(self, exc: Exception) -> None:
+        self.counts['callback_errors'] = self.counts.get('callback_errors', 0) + 1
+        self.last_problem = f'callback failed: {type(exc).__name__}: {exc}'
+
 
 def main(args=None) -> None:
     rclpy.init(args=args)
     node = None
     try:
         node = FusionNode()
-        rclpy.spin(node)
+        spin_resilient(node, node.count_callback_error)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

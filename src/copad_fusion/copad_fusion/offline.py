@@ -106,12 +106,28 @@ def _at_anchors(gv: AgentGrid, gi: AgentGrid, mode: str):
     return lambda av, ai: (av[ii, sa], ai[jj, sa])
 
 
-def _match(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
-    """Hungarian matching on the anchors -> (Association, cost matrix (N, M))."""
+def _pair_costs(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig, mode: str):
+    """Anchor cost (N, M) (infeasible cells = cost.infeasible) and feasibility (N, M).
+
+    mode 'scene': the scene's first/last history step; a pair that coexists at neither falls back
+    to its own first/last common step. 'scene_strict': no fall-back. 'overlap': common steps.
+    """
+    if mode == 'scene':
+        cost, feas, never = _anchor_costs(gv, gi, cfg, 'scene')
+        if never.any():
+            cost_o, feas_o, _ = _anchor_costs(gv, gi, cfg, 'overlap')
+            cost, feas = np.where(never, cost_o, cost), np.where(never, feas_o, feas)
+        return cost, feas
+    cost, feas, _ = _anchor_costs(gv, gi, cfg, 'overlap' if mode == 'overlap' else 'scene')
+    return cost, feas
+
+
+def _anchor_costs(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig, mode: str):
+    """(cost, feasible, no_common_anchor), all (N, M), for anchors 'scene' or 'overlap'."""
     n, m = gv.num_agents, gi.num_agents
     if n == 0 or m == 0 or len(gv.timestamps) == 0:
-        return solve(np.zeros((n, m)), np.zeros((n, m), bool)), np.zeros((n, m))
-    at = _at_anchors(gv, gi, cfg.offline.anchor_mode)
+        return np.zeros((n, m)), np.zeros((n, m), bool), np.zeros((n, m), bool)
+    at = _at_anchors(gv, gi, mode)
     vv, vi = at(gv.valid, gi.valid)
     both = vv & vi                                                # (N, M, 2)
     pv, pi = at(gv.position[..., :2], gi.position[..., :2])
@@ -136,17 +152,99 @@ def _match(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
     feasible = (n_both > 0) & np.all(feas_a | ~both, axis=2)
     cost = np.where(feasible, (np.where(both, cost_a, 0.0)).sum(axis=2) / np.maximum(n_both, 1),
                     cfg.cost.infeasible)
-    return solve(cost, feasible), cost
+    return cost, feasible, n_both == 0
+
+
+def _groups(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
+    """Matching -> fused tracks: vehicle index (F,), roadside source per step (F, T) (-1: none),
+    the matched (vehicle, roadside, cost) triples, and the unmatched indices of both views.
+
+    1. One-to-one Hungarian on the anchor cost (``offline.anchor_mode``).
+    2. ``offline.stitch``: repeated rounds (at most 3) of a second Hungarian that adds to a
+       matched pair (a) another vehicle track disjoint in time from the pair's vehicle tracks
+       and compatible with its roadside track, or (b) another roadside track disjoint in time
+       from its roadside tracks and compatible with its vehicle track (cost with anchors on the
+       tracks' common steps). This absorbs a source tracker's id switch, which would otherwise
+       leave a duplicate of the fused track. In (a) the roadside rows are split by time between
+       the vehicle tracks (each step goes to the vehicle track whose span is nearest).
+    """
+    n, m, t = gv.num_agents, gi.num_agents, len(gv.timestamps)
+    cost, feas = _pair_costs(gv, gi, cfg, cfg.offline.anchor_mode)
+    first = solve(cost, feas)
+    grp_v = [[int(a)] for a in first.matches[:, 0]]
+    grp_r = [[int(b)] for b in first.matches[:, 1]]
+    triples = [(int(a), int(b), float(cost[a, b])) for a, b in first.matches]
+    free_v = np.ones(n, bool)
+    free_v[first.matches[:, 0]] = False
+    free_r = np.ones(m, bool)
+    free_r[first.matches[:, 1]] = False
+    k = len(grp_v)
+    if cfg.offline.stitch and k and (free_v.any() or free_r.any()):
+        if cfg.offline.anchor_mode == 'overlap':
+            cost_o, feas_o = cost, feas                              # the same matrix
+        else:
+            cost_o, feas_o = _pair_costs(gv, gi, cfg, 'overlap')
+        vv = gv.valid.astype(np.int64)
+        vi = gi.valid.astype(np.int64)
+        busy_v = np.stack([gv.valid[g].any(axis=0) for g in grp_v]).astype(np.int64)   # (K, T)
+        busy_r = np.stack([gi.valid[g].any(axis=0) for g in grp_r]).astype(np.int64)
+        prim_v = np.array([g[0] for g in grp_v])
+        prim_r = np.array([g[0] for g in grp_r])
+        for _ in range(3):
+            added = False
+            u = np.flatnonzero(free_v)                               # (a) extra vehicle tracks
+            if len(u):
+                f = feas_o[u][:, prim_r] & ((vv[u] @ busy_v.T) == 0)
+                res = solve(np.where(f, cost_o[u][:, prim_r], cfg.cost.infeasible), f)
+                for a, g in res.matches:
+                    grp_v[g].append(int(u[a]))
+                    triples.append((int(u[a]), int(prim_r[g]), float(cost_o[u[a], prim_r[g]])))
+                    free_v[u[a]] = False
+                    busy_v[g] |= vv[u[a]]
+                    added = True
+            u = np.flatnonzero(free_r)                               # (b) extra roadside tracks
+            if len(u):
+                f = feas_o[prim_v][:, u].T & ((vi[u] @ busy_r.T) == 0)
+                res = solve(np.where(f, cost_o[prim_v][:, u].T, cfg.cost.infeasible), f)
+                for a, g in res.matches:
+                    grp_r[g].append(int(u[a]))
+                    triples.append((int(prim_v[g]), int(u[a]), float(cost_o[prim_v[g], u[a]])))
+                    free_r[u[a]] = False
+                    busy_r[g] |= vi[u[a]]
+                    added = True
+            if not added:
+                break
+    veh_idx, road_src = [], []
+    steps = np.arange(t)
+    for gvs, grs in zip(grp_v, grp_r):
+        rs = np.full(t, -1, np.int64)
+        for r in grs:
+            rs[gi.valid[r]] = r
+        if len(gvs) == 1:
+            veh_idx.append(gvs[0])
+            road_src.append(rs)
+            continue
+        spans = [(np.argmax(gv.valid[v]), t - 1 - np.argmax(gv.valid[v][::-1])) for v in gvs]
+        dist = np.stack([np.maximum(np.maximum(a - steps, 0), steps - b) for a, b in spans])
+        owner = np.argmin(dist, axis=0)                              # (T,) nearest span
+        for j, v in enumerate(gvs):
+            veh_idx.append(v)
+            road_src.append(np.where(owner == j, rs, -1))
+    veh_idx = np.array(veh_idx, np.int64)
+    road_src = np.stack(road_src) if road_src else np.zeros((0, t), np.int64)
+    return veh_idx, road_src, triples, np.flatnonzero(free_v), np.flatnonzero(free_r)
 
 
 def fusion_matches(scene: Scene, config: FusionConfig | None = None) -> FusionMatches:
-    """The vehicle/roadside pairs :func:`fuse_scene` fuses (ids as in the views)."""
+    """The vehicle/roadside pairs :func:`fuse_scene` fuses (ids as in the views; with
+    ``offline.stitch`` a track may appear in several pairs, disjoint in time)."""
     cfg = config or FusionConfig()
     _, gv, gi, _ = _prepare(scene, cfg)
-    assoc, cost = _match(gv, gi, cfg)
-    mv, mi = assoc.matches[:, 0], assoc.matches[:, 1]
-    return FusionMatches(gv.track_id[mv], gi.track_id[mi], cost[mv, mi],
-                         gv.track_id[assoc.unmatched_a], gi.track_id[assoc.unmatched_b])
+    _, _, triples, uv, ui = _groups(gv, gi, cfg)
+    a = np.array([x[0] for x in triples], np.int64)
+    b = np.array([x[1] for x in triples], np.int64)
+    c = np.array([x[2] for x in triples], np.float64)
+    return FusionMatches(gv.track_id[a], gi.track_id[b], c, gv.track_id[uv], gi.track_id[ui])
 
 
 def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
@@ -249,20 +347,24 @@ def _fill_nearest(values, valid):
 
 class RowAssembler:
     """Collects output rows as (per-track string table, per-row numeric arrays) and materialises
-    the per-row string columns once, already sorted (unicode arrays are costly to copy)."""
+    the per-row string columns once, already sorted (unicode arrays are costly to copy).
+    String columns may also be given per row (``rows={'road_side_id': array}``)."""
 
     _TABLE = (('track_id', '<U32'), ('obj_type', '<U24'), ('sub_type', '<U24'), ('tag', '<U24'),
               ('from_side', '<U8'), ('car_side_id', '<U32'), ('road_side_id', '<U32'))
 
     def __init__(self):
-        self.tables, self.rows, self.n_tracks = [], [], 0
+        self.tables, self.rows, self.row_cols, self.n_tracks = [], [], [], 0
 
-    def add(self, n_tracks, track_index, timestamp, position, size, heading, velocity, **table):
+    def add(self, n_tracks, track_index, timestamp, position, size, heading, velocity, *,
+            rows=None, **table):
         if len(track_index) == 0:
             return
-        self.tables.append({k: np.broadcast_to(np.asarray(table[k], dtype=d), (n_tracks,))
+        rows = rows or {}
+        self.tables.append({k: np.broadcast_to(np.asarray(table.get(k, ''), dtype=d), (n_tracks,))
                             for k, d in self._TABLE})
         self.rows.append((track_index + self.n_tracks, timestamp, position, size, heading, velocity))
+        self.row_cols.append(rows)
         self.n_tracks += n_tracks
 
     def view(self) -> ViewTracks:
@@ -273,10 +375,15 @@ class RowAssembler:
         _, id_rank = np.unique(table['track_id'], return_inverse=True)   # string order of ids
         order = np.lexsort((id_rank[tidx], np.rint(stamp / 1e-3).astype(np.int64)))
         t = tidx[order]
+        cols = {k: table[k][t] for k, _ in self._TABLE}
+        for k, d in self._TABLE:
+            if any(k in rc for rc in self.row_cols):
+                per_row = np.concatenate([np.asarray(rc[k], d) if k in rc else table[k][r[0]]
+                                          for rc, r in zip(self.row_cols, self.rows)])
+                cols[k] = per_row[order]
         return ViewTracks(timestamp=stamp[order], position=pos[order], size=size[order],
                           heading=heading[order], velocity=vel[order],
-                          vic_tag=np.full(len(t), '', '<U24'),
-                          **{k: table[k][t] for k, _ in self._TABLE})
+                          vic_tag=np.full(len(t), '', '<U24'), **cols)
 
 
 def roadside_output_ids(roadside_ids, vehicle_ids, prefix: str = 'inf-') -> np.ndarray:
@@ -295,30 +402,34 @@ def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
     """Fused rows of one scene (history fused, vehicle future copied); see the module docstring."""
     cfg = config or FusionConfig()
     ts, gv, gi, fut = _prepare(scene, cfg)
-    assoc, _ = _match(gv, gi, cfg)
-    iv, ii = assoc.matches[:, 0], assoc.matches[:, 1]
+    iv, road_src, _, uv, ui = _groups(gv, gi, cfg)
     origin = np.asarray(scene.origin, dtype=np.float64)[:2]
     out = RowAssembler()
 
     # --- matched pairs: Kalman fusion over the history
     if len(iv):
-        mv, mi = gv.valid[iv], gi.valid[ii]                         # (K, T)
+        t = len(ts)
+        mv = gv.valid[iv]                                            # (K, T)
+        mi = road_src >= 0
+        rj = np.where(mi, road_src, 0)                               # roadside agent per step
+        st = np.broadcast_to(np.arange(t), rj.shape)
         zv = np.concatenate([gv.position[iv, :, :2] - origin, gv.velocity[iv]], axis=-1)
-        zi = np.concatenate([gi.position[ii, :, :2] - origin, gi.velocity[ii]], axis=-1)
+        zi = np.concatenate([gi.position[rj, st, :2] - origin, gi.velocity[rj, st]], axis=-1)
         xs, _ = kalman_fuse_pairs(zv, mv, zi, mi, cfg, STEP_S)
         ref_heading = _fill_nearest(gv.heading[iv], mv)
-        heading = np.where(mv, gv.heading[iv], align_mod_pi(gi.heading[ii], ref_heading))
-        z = np.where(mv, gv.position[iv, :, 2], gi.position[ii, :, 2])
-        size = np.where(mv[..., None], gv.size[iv], gi.size[ii])
+        heading = np.where(mv, gv.heading[iv], align_mod_pi(gi.heading[rj, st], ref_heading))
+        z = np.where(mv, gv.position[iv, :, 2], gi.position[rj, st, 2])
+        size = np.where(mv[..., None], gv.size[iv], gi.size[rj, st])
         k, s = np.nonzero(mv | mi)
         pos = np.concatenate([xs[k, s, :2] + origin, z[k, s, None]], axis=1)
+        car = np.where(mv[k, s], gv.track_id[iv][k], '')
+        road = np.where(mi[k, s], gi.track_id[rj[k, s]], '')
         out.add(len(iv), k, ts[s], pos, size[k, s], heading[k, s], xs[k, s, 2:],
                 track_id=gv.track_id[iv], obj_type=gv.obj_type[iv], sub_type=gv.sub_type[iv],
-                tag=gv.tag[iv], from_side='fused', car_side_id=gv.track_id[iv],
-                road_side_id=gi.track_id[ii])
+                tag=gv.tag[iv], from_side='fused',
+                rows={'car_side_id': car, 'road_side_id': road})
 
     # --- vehicle-only tracks: unchanged
-    uv = assoc.unmatched_a
     if len(uv):
         k, s = np.nonzero(gv.valid[uv])
         a = uv[k]
@@ -328,7 +439,6 @@ def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
                 car_side_id=gv.track_id[uv], road_side_id='')
 
     # --- roadside-only tracks: unchanged but for the un-flipped heading and a prefixed id
-    ui = assoc.unmatched_b
     if len(ui):
         out_ids = roadside_output_ids(gi.track_id[ui], gv.track_id, cfg.offline.roadside_id_prefix)
         k, s = np.nonzero(gi.valid[ui])

@@ -145,3 +145,24 @@ def make_scene(seed: int = 0, n_agents: int = 50, scene_id: str | None = None, *
                  infrastructure=infrastructure, ground_truth=gt,
                  hd_map=HDMap(map_id='hdmap4', lanes=lanes),
                  origin=pos_w[0, HISTORY_STEPS - 1, :2].copy())
+
+
+def make_view(track_ids, steps, positions, *, t0: float = 1626158000.0, obj_type='VEHICLE',
+              sub_type='CAR', tag='OTHERS', size=(4.5, 1.9, 1.6), heading=0.0,
+              velocity=(0.0, 0.0), z: float = 0.8) -> ViewTracks:
+    """A view from per-row arrays (hand-made test scenes): track_ids (R,), steps (R,) grid step
+    indices, positions (R, 2) [m]; the other fields broadcast per row (scalars or (R, ...))."""
+    ids = np.asarray(track_ids).astype(str).astype('<U32')
+    r = len(ids)
+    steps = np.asarray(steps, dtype=np.int64)
+    pos = np.asarray(positions, dtype=np.float64).reshape(r, 2)
+
+    def b(v, shape, dtype):
+        return np.broadcast_to(np.asarray(v, dtype=dtype), shape).copy()
+    return ViewTracks(
+        timestamp=t0 + STEP_S * steps, track_id=ids, obj_type=b(obj_type, (r,), '<U24'),
+        sub_type=b(sub_type, (r,), '<U24'), tag=b(tag, (r,), '<U24'),
+        position=np.concatenate([pos, np.full((r, 1), z)], axis=1), size=b(size, (r, 3), float),
+        heading=b(heading, (r,), float), velocity=b(velocity, (r, 2), float),
+        vic_tag=np.full(r, '', '<U24'), from_side=np.full(r, '', '<U8'),
+        car_side_id=np.full(r, '', '<U32'), road_side_id=np.full(r, '', '<U32')).sorted()

@@ -28,6 +28,7 @@ from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArr
 from copad_msgs_py import convert
 from copad_msgs_py.arrays import PredictionArrays
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.spin import spin_resilient
 from copad_msgs_py.stats import LatencyStats, RateMeter
 from copad_predictor.inference import Forecaster
 from copad_predictor.live import LivePredictor
@@ -270,13 +271,17 @@ class PredictorNode(Node):
             self._cond.notify_all()
         self._worker.join(timeout=5)
 
+    def count_callback_error(self, exc: Exception) -> None:
+        self.counts['callback_errors'] = self.counts.get('callback_errors', 0) + 1
+        self.last_problem = f'callback failed: {type(exc).__name__}: {exc}'
+
 
 def main(args=None) -> None:
     rclpy.init(args=args)
     node = None
     try:
         node = PredictorNode()
-        rclpy.spin(node)
+        spin_resilient(node, node.count_callback_error)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

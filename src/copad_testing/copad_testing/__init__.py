@@ -20,8 +20,9 @@ from copad_testing.isolation import (DomainLease, ManagedProcess, ProcessGroup, 
 def __getattr__(name):
     # The ROS-dependent helpers import rclpy; load them on first use so that the plugin (and the
     # ROS-free isolation helpers) import cheaply.
-    from copad_testing import assertions, frames, nodes
-    for mod in (nodes, frames, assertions):
-        if hasattr(mod, name):
+    import importlib
+    for sub in ('nodes', 'frames', 'assertions', 'ros'):
+        mod = importlib.import_module(f'copad_testing.{sub}')
+        if not name.startswith('_') and hasattr(mod, name):
             return getattr(mod, name)
     raise AttributeError(f'module copad_testing has no attribute {name!r}')

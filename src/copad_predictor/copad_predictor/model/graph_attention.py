@@ -64,36 +64,40 @@ class GraphAttention(nn.Module):
         h, c = self.heads, self.head_dim
         if src_kv is None:
             src_kv = self.project_src(src)                                      # (G, S, 2, h, c)
-        keys, values = src_kv[:, :, 0], src_kv[:, :, 1]                         # (G, S, h, c)
-        s_len = keys.shape[1]
-        q = self.q(self.norm_q(x)).view(g, q_len, h, c)                         # (G, Q, h, c)
-        score = torch.einsum('gqhc,gshc->gqhs', q, keys)                         # (G, Q, h, S)
+        s_len = src_kv.shape[1]
+        keys = src_kv[:, :, 0].permute(0, 2, 3, 1)                              # (G, h, c, S)
+        values = src_kv[:, :, 1].transpose(1, 2)                                # (G, h, S, c)
+        q = self.q(self.norm_q(x)).view(g, q_len, h, c) * c ** -0.5            # (G, Q, h, c)
+        score = q.transpose(1, 2) @ keys                                        # (G, h, Q, S)
         if index is not None:
-            gidx = index[:, :, None, :].expand(g, q_len, h, index.shape[-1])     # (G, Q, h, k)
+            gidx = index[:, None].expand(g, h, q_len, index.shape[-1])          # (G, h, Q, k)
             score = score.gather(-1, gidx)
         use_edge = edge is not None and self.edge_dim > 0
         if use_edge:
             q_e = torch.einsum('gqhc,hce->gqhe', q, self.k_edge)                # (G, Q, h, d_e)
-            score = score + torch.einsum('gqhe,gqke->gqhk', q_e, edge)
-        attn = masked_softmax(score / math.sqrt(c), mask[:, :, None, :])        # (G, Q, h, k)
+            score = score + (q_e @ edge.transpose(-1, -2)).transpose(1, 2)      # (G, h, Q, k)
+        attn = masked_softmax(score, mask[:, None])                             # (G, h, Q, k)
         attn = self.attn_drop(attn)
         dense = attn if index is None else \
-            attn.new_zeros(g, q_len, h, s_len).scatter(-1, gidx, attn)          # (G, Q, h, S)
-        msg = torch.einsum('gqhs,gshc->gqhc', dense, values)                     # (G, Q, h, c)
+            attn.new_zeros(g, h, q_len, s_len).scatter_(-1, gidx, attn)         # (G, h, Q, S)
+        msg = (dense @ values).transpose(1, 2)                                  # (G, Q, h, c)
         if use_edge:
-            agg_e = torch.einsum('gqhk,gqke->gqhe', attn, edge)                 # (G, Q, h, d_e)
+            agg_e = attn.transpose(1, 2) @ edge                                 # (G, Q, h, d_e)
             msg = msg + torch.einsum('gqhe,hce->gqhc', agg_e, self.v_edge)
         x = x + self.drop(self.out(msg.reshape(g, q_len, d)))
         return self.ffn(x)
 
 
 class EdgeEmbedding(nn.Module):
-    """Edge attributes (..., in_dim) -> (..., edge_dim): Linear -> LayerNorm -> ReLU -> Linear."""
+    """Edge attributes (..., in_dim) -> (..., edge_dim): Linear -> ReLU -> Linear.
+
+    (No LayerNorm: it would run over every edge of every step, the largest tensor of the model;
+    the attention layers normalise their inputs.)"""
 
     def __init__(self, in_dim: int, edge_dim: int):
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(in_dim, edge_dim), nn.LayerNorm(edge_dim),
-                                 nn.ReLU(inplace=True), nn.Linear(edge_dim, edge_dim))
+        self.net = nn.Sequential(nn.Linear(in_dim, edge_dim), nn.ReLU(inplace=True),
+                                 nn.Linear(edge_dim, edge_dim))
 
     def forward(self, attr: torch.Tensor) -> torch.Tensor:
         return self.net(attr)

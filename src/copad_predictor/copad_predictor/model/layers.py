@@ -32,7 +32,9 @@ def masked_softmax(score: torch.Tensor, mask: torch.Tensor, dim: int = -1) -> to
     """Softmax over ``dim`` restricted to ``mask``; rows without any True give all zeros (and
     finite gradients, unlike a softmax over -inf)."""
     score = score.masked_fill(~mask, -1e9)
-    return torch.softmax(score, dim=dim) * mask.to(score.dtype)
+    # Masked entries of rows with any True get exp(-1e9 - max) = 0 already; only the rows without
+    # any True (uniform after the fill) need zeroing, which is a small broadcast.
+    return torch.softmax(score, dim=dim) * mask.any(dim=dim, keepdim=True).to(score.dtype)
 
 
 def init_weights(module: nn.Module) -> None:

@@ -49,8 +49,8 @@ class TemporalPooling(nn.Module):
         a, t, d = x.shape
         h, c = self.heads, self.head_dim
         k, v = self.kv(self.norm(x)).view(a, t, 2, h, c).unbind(2)            # (A, T, h, c)
-        q = self.q(self.query).view(h, c)
-        score = torch.einsum('hc,athc->aht', q, k) / c ** 0.5   # (A, h, T)
+        q = self.q(self.query).view(h, c) * c ** -0.5
+        score = torch.einsum('hc,athc->aht', q, k)                              # (A, h, T)
         attn = masked_softmax(score, valid[:, None, :])
         pooled = torch.einsum('aht,athc->ahc', attn, v).reshape(a, d)
         return self.ffn(self.out(pooled))

@@ -63,9 +63,9 @@ class PastTimeAttention(nn.Module):
         """
         a, t, d = xn.shape
         h, c = self.heads, self.head_dim
-        q = self.q(xn).view(a, t, h, c).transpose(1, 2)                         # (A, h, T, c)
+        q = self.q(xn).view(a, t, h, c).transpose(1, 2) * c ** -0.5             # (A, h, T, c)
         k, v = self.kv(xn).view(a, t, 2, h, c).permute(2, 0, 3, 1, 4)           # 2 x (A, h, T, c)
-        score = q @ k.transpose(-1, -2) / math.sqrt(c)                          # (A, h, T, T)
+        score = q @ k.transpose(-1, -2)                                         # (A, h, T, T)
         mask = self.band(t, xn.device)[None] & valid[:, None, :]                # (A, T, T)
         attn = self.attn_drop(masked_softmax(score, mask[:, None]))             # (A, h, T, T)
         msg = (attn @ v).transpose(1, 2).reshape(a, t, d)                       # (A, T, d)

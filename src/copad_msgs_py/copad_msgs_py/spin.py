@@ -1,0 +1,26 @@
+"""``spin_resilient``: the nodes' main loop. An exception escaping a callback (or rclpy failing
+to deserialise a malformed message on take) is logged, counted and the node keeps spinning;
+SIGINT/SIGTERM end the loop cleanly."""
+from __future__ import annotations
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+
+def spin_resilient(node, on_error=None) -> None:
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context):
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                break
+            except Exception as exc:  # noqa: BLE001 - one bad message must not end the node
+                node.get_logger().error(f'callback failed, node keeps running: '
+                                        f'{type(exc).__name__}: {exc}', throttle_duration_sec=1.0)
+                if on_error is not None:
+                    on_error(exc)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
