@@ -32,7 +32,7 @@ def ready(ros_client, t):
 
 def test_cv_fallback_predicts_every_agent_then_stops_on_sigterm(ros_isolation, ros_client):
     t = subscribe(ros_client)
-    node = start_predictor(ros_isolation, {'checkpoint': 'none'})
+    node = start_predictor(ros_isolation, {'checkpoint': 'none', 'marker_rate_hz': 100.0})
     ready(ros_client, t)
     frames = straight_line_frames(6, [11, 12, 13], source=3)
     publish_frames(t['pub'], frames)

@@ -2,7 +2,8 @@
 
 Modules (see bags/README.md for the contract of topics, QoS and times):
 
-- :mod:`copad_bag.convert` - ``convert_dataset(dataset_dir, out, ...)``: scenes -> one bag (ROS-free).
+- :mod:`copad_bag.convert` - ``convert_dataset(dataset_dir, out, ...)``: scenes -> one bag
+  (ROS-free).
 - :mod:`copad_bag.reader` - ``Bag``, ``read_track_arrays``, ``track_table``, ``read_predictions``,
   ``read_lane_maps``, ``read_traffic_lights`` (ROS-free).
 - :mod:`copad_bag.player` - ``Player`` / ``play``: serialized replay with rclpy on schedule.

@@ -150,7 +150,8 @@ def _convert(a) -> int:
 def _play(a, ros_args) -> int:
     from .player import PlayOptions, play
     opt = PlayOptions(rate=a.rate, loop=a.loop, start_s=a.start, duration_s=a.duration,
-                      topics=a.topics, clock_hz=a.clock, wait_for_subscribers=a.wait_for_subscribers,
+                      topics=a.topics, clock_hz=a.clock,
+                      wait_for_subscribers=a.wait_for_subscribers,
                       wait_timeout_s=a.wait_timeout, delay_s=a.delay, linger_s=a.linger,
                       max_loops=a.loops,
                       progress=a.progress, ros_args=ros_args)

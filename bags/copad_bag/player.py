@@ -24,9 +24,13 @@ from __future__ import annotations
 
 import bisect
 import heapq
+import itertools
 import json
+import queue
 import sys
+import threading
 import time
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,7 +65,7 @@ class PlaySummary:
     passes: int = 0
     clock_published: int = 0
     wall_s: float = 0.0
-    late_ns: list = field(default_factory=list)    # publish time - deadline, per message
+    late_ns: array = field(default_factory=lambda: array('q'))  # publish - deadline [ns]
     interrupted: bool = False
 
     def stats(self) -> dict:
@@ -123,6 +127,15 @@ class Player:
             self.play_topics = sorted(self.topic_types)
         if self.opt.clock_hz is not None and T.CLOCK in self.play_topics:
             self.play_topics.remove(T.CLOCK)     # generated instead
+        self.topic_counts: dict[str, int] = {}
+        for p in self.paths:
+            with Bag(p) as bag:
+                for name, meta in bag.topics.items():
+                    self.topic_counts[name] = self.topic_counts.get(name, 0) + meta.count
+        if not any(self.topic_counts.get(t, 0) for t in self.play_topics) and \
+                self.opt.clock_hz is None:
+            raise BagError(f'{", ".join(map(str, self.paths))}: no messages to play on '
+                           f'{", ".join(self.play_topics) or "any topic"}')
         # Scene table of converted bags: (bag start, bag - stamp) to generate /clock in stamp time.
         self.scene_shifts: list[tuple[int, int]] = []
         for p in self.paths:
@@ -191,8 +204,11 @@ class Player:
                 bags = [Bag(p) for p in self.paths]
                 try:
                     while not self.stop.is_set() and context.ok():
+                        before = self.summary.published + self.summary.clock_published
                         self._one_pass(bags, pubs)
                         self.summary.passes += 1
+                        if self.summary.published + self.summary.clock_published == before:
+                            break            # nothing in the window: do not spin on --loop
                         if not self.opt.loop or (self.opt.max_loops is not None
                                                  and self.summary.passes >= self.opt.max_loops):
                             break
@@ -281,36 +297,73 @@ class Player:
             from tqdm import tqdm
             total = (min(end_ns, stop_ns) if stop_ns else end_ns) - start_ns
             bar = tqdm(total=round(max(total, 0) / 1e9, 1), unit='s', desc='play')
+        # Read ahead in a thread (chunk loading / decompression off the publishing path) and
+        # take the first message before t0, so that opening the bag does not make it late.
+        messages = _prefetch(self._merged(bags, start_ns, stop_ns), self.stop)
+        first_raw = next(messages, None)
         t0 = time.monotonic_ns()
         next_tick = t0
         shown = 0.0
-        for raw in self._merged(bags, start_ns, stop_ns):
-            if raw.topic not in pubs:
-                continue
-            deadline = t0 + int((raw.bag_ns - start_ns) / rate)
-            while clock_pub is not None and next_tick <= deadline:
-                if not self._sleep_until(next_tick):
+        try:
+            for raw in itertools.chain([first_raw] if first_raw is not None else [], messages):
+                if raw.topic not in pubs:
+                    continue
+                deadline = t0 + int((raw.bag_ns - start_ns) / rate)
+                while clock_pub is not None and next_tick <= deadline:
+                    if not self._sleep_until(next_tick):
+                        return
+                    now = self.clock_time(start_ns + int((next_tick - t0) * rate))
+                    clock_pub.publish(Clock(clock=Time(sec=now // 1_000_000_000,
+                                                       nanosec=now % 1_000_000_000)))
+                    s.clock_published += 1
+                    next_tick += period_ns
+                if not self._sleep_until(deadline) or not self._context.ok():
                     return
-                now = self.clock_time(start_ns + int((next_tick - t0) * rate))
-                clock_pub.publish(Clock(clock=Time(sec=now // 1_000_000_000,
-                                                   nanosec=now % 1_000_000_000)))
-                s.clock_published += 1
-                next_tick += period_ns
-            if not self._sleep_until(deadline):
-                return
-            if not self._context.ok():
-                return
-            s.late_ns.append(time.monotonic_ns() - deadline)
-            pubs[raw.topic].publish(raw.data)
-            s.published += 1
-            s.per_topic[raw.topic] = s.per_topic.get(raw.topic, 0) + 1
+                s.late_ns.append(time.monotonic_ns() - deadline)
+                pubs[raw.topic].publish(raw.data)
+                s.published += 1
+                s.per_topic[raw.topic] = s.per_topic.get(raw.topic, 0) + 1
+                if bar is not None:
+                    pos = round((raw.bag_ns - start_ns) / 1e9, 1)
+                    if pos > shown:
+                        bar.update(pos - shown)
+                        shown = pos
+        finally:
             if bar is not None:
-                pos = round((raw.bag_ns - start_ns) / 1e9, 1)
-                if pos > shown:
-                    bar.update(pos - shown)
-                    shown = pos
-        if bar is not None:
-            bar.close()
+                bar.close()
+
+
+_END = object()
+
+
+def _prefetch(iterable, stop, size: int = 2000):
+    """Iterate ``iterable`` in a daemon thread, ``size`` items ahead (exceptions re-raised)."""
+    q: queue.Queue = queue.Queue(maxsize=size)
+
+    def work():
+        try:
+            for item in iterable:
+                while True:
+                    if stop.is_set():
+                        return
+                    try:
+                        q.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer
+            q.put(e)
+        finally:
+            q.put(_END)
+
+    threading.Thread(target=work, name='copad-bag-prefetch', daemon=True).start()
+    while True:
+        item = q.get()
+        if item is _END:
+            return
+        if isinstance(item, BaseException):
+            raise item
+        yield item
 
 
 def play(bags, options: PlayOptions | None = None, summary_json: str | None = None) -> PlaySummary:

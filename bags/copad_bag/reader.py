@@ -161,7 +161,8 @@ def read_track_arrays(path, topic: str = T.VEHICLE_TRACKS, *,
 
 
 def read_predictions(path, topic: str = T.PREDICTIONS) -> list:
-    """[(bag_ns, PredictionArrays)] of a PredictionArray topic (e.g. a recorded /v2x/predictions)."""
+    """[(bag_ns, PredictionArrays)] of a PredictionArray topic (e.g. a recorded
+    /v2x/predictions)."""
     with Bag(path) as bag:
         return [(ts, convert.prediction_array_to_arrays(m)) for _, ts, m in bag.messages([topic])]
 

@@ -38,7 +38,8 @@ PLAY_DEPTH = 100
 _DEFAULT_TIME = QosTime(0, 0)   # "unspecified": the middleware default (infinite)
 
 
-def make_qos(*, reliable: bool = True, transient_local: bool = False, depth: int = PLAY_DEPTH) -> Qos:
+def make_qos(*, reliable: bool = True, transient_local: bool = False,
+             depth: int = PLAY_DEPTH) -> Qos:
     """A rosbags :class:`Qos` as written into ``offered_qos_profiles`` of the bag metadata."""
     return Qos(history=QosHistory.KEEP_LAST, depth=int(depth),
                reliability=QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,

@@ -47,7 +47,8 @@ def make_scene(scene_id: str, t0: float, seed: int, steps: int = STEPS) -> Scene
         ('', '9000000000000000000000', 'bike_2', 'BICYCLE', 'CYCLIST', 'OTHERS'),
     ]
     # Full-precision coordinates: every bit must survive CSV -> bag -> numpy.
-    base = np.array([419849.0, 4730993.0, -0.5]) + rng.uniform(-50, 50, (len(agents), 3)) * [1, 1, 0]
+    base = np.array([419849.0, 4730993.0, -0.5]) + \
+        rng.uniform(-50, 50, (len(agents), 3)) * [1, 1, 0]
     veh, road, truth = [], [], []
     gap_step = steps // 2
     for k, tk in enumerate(t):

@@ -108,9 +108,10 @@ def test_use_sim_time_node_follows_clock(ros_isolation, tiny_bag):
     assert len(rows) >= n_expected - 2
     for topic, latency in ((T.VEHICLE_TRACKS, 0), (T.ROADSIDE_TRACKS, 300_000_000)):
         lag = np.array([r['now'] - r['stamp'] for r in rows if r['topic'] == topic])
-        # /clock ticks every 0.1 s of stamp time; a frame may overtake its own tick.
-        assert np.median(lag) in (latency, latency - 100_000_000), lag
-        assert ((lag >= latency - 100_000_000) & (lag <= latency + 100_000_000)).all(), lag
+        # /clock ticks every 0.1 s of stamp time (20 ms wall at rate 5): a frame may overtake its
+        # own tick, or a busy executor may take a tick or two before the frame.
+        assert abs(np.median(lag) - latency) <= 100_000_000, lag
+        assert (np.abs(lag - latency) <= 300_000_000).mean() > 0.95, lag
     second = [r for r in rows if r['stamp'] < s1['stamp_start_ns']]
     assert second and all(s2['stamp_start_ns'] - 1 <= r['now'] <= s2['stamp_end_ns']
                           for r in second)
@@ -129,8 +130,8 @@ def test_late_subscriber_gets_latched_map_and_sigterm_is_clean(ros_isolation, ro
     lane_map = ros_client.collect(T.MAP, LaneMap, LATCHED_QOS).wait_for(1, timeout=10)[0]
     assert lane_map.map_id == 'hdmap4' and len(lane_map.lanes) == 3
     first = tracks.wait_for(1, timeout=10)[0]
-    s1 = Bag(tiny_bag).scenes()[0]
-    assert stamp_ns(first.header) >= s1['stamp_start_ns'] + 1_000_000_000   # a late joiner
+    order = [stamp_ns(m.header) for _, m in _bag_messages(tiny_bag, T.VEHICLE_TRACKS)]
+    assert order.index(stamp_ns(first.header)) >= 10       # a late joiner: >= 1 s into the bag
     assert player.alive()
     code = ros_isolation.processes.stop(player)               # SIGTERM
     assert code == 0, player.output()

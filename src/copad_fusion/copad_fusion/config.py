@@ -74,7 +74,7 @@ class NoiseConfig:
     vehicle: SourceNoise = field(default_factory=_vehicle_noise)
     roadside: SourceNoise = field(default_factory=_roadside_noise)
     #: White-noise acceleration of the CV model (piecewise-constant, Bar-Shalom 6.3.3) [m/s^2].
-    process_accel_std: float = 2.0
+    process_accel_std: float = 4.0
     #: Initial velocity std when a track starts from a position-only measurement [m/s].
     initial_velocity_std: float = 5.0
 

@@ -27,6 +27,7 @@ from copad_msgs_py import convert
 from copad_msgs_py.arrays import NO_TRACK, TrackArrays
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from copad_msgs_py.spin import spin_resilient
+from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
 
 #: Input tracks: reliable with a short queue; a late frame is worth less than the newest one.
@@ -75,7 +76,8 @@ class FusionNode(Node):
         self.max_rate_hz = p('max_vehicle_rate_hz', 50.0, ParameterDescriptor(
             description='vehicle frames arriving faster than this are dropped (flood guard)')).value
         self.max_future_s = p('max_future_stamp_s', 5.0, ParameterDescriptor(
-            description='frames stamped this far ahead of the newest one are dropped [s]')).value
+            description='a frame this far ahead of the stream is dropped unless the next one '
+                        'confirms the jump [s]', read_only=True)).value
         period = p('diagnostics_period_s', 1.0, ParameterDescriptor(
             description='diagnostics period [s]', read_only=True)).value
         self.add_on_set_parameters_callback(self._on_set)
@@ -91,7 +93,7 @@ class FusionNode(Node):
         self.matched_fraction = float('nan')
         self.last_frame: FusedFrame | None = None
         self._last_vehicle_wall = 0.0
-        self._newest_ns = {'vehicle': None, 'roadside': None}
+        self._stamp_guard = {s: StampGuard(self.max_future_s) for s in ('vehicle', 'roadside')}
 
         self.pub = self.create_publisher(TrackArray, 'v2x/fused/tracks', TRACKS_QOS)
         self.diag = DiagnosticsPublisher(self)
@@ -115,6 +117,16 @@ class FusionNode(Node):
         self.reasons[reason] = self.reasons.get(reason, 0) + 1
         self.get_logger().warn(text, throttle_duration_sec=2.0)
 
+    def _admit(self, a: TrackArrays, source: str) -> list[TrackArrays]:
+        """Frames to process now (a far-future frame is held until the next confirms it)."""
+        guard = self._stamp_guard[source]
+        before = guard.dropped
+        frames = guard.admit(a.stamp_ns, a)
+        if guard.dropped > before:
+            self.counts['dropped_messages'] += guard.dropped - before
+            self._problem(f'{source}: {guard.last_reason}', 'future_stamp')
+        return frames
+
     def _convert(self, msg, source: str) -> TrackArrays | None:
         try:
             a = convert.track_array_to_arrays(msg, strict=False)
@@ -127,14 +139,6 @@ class FusionNode(Node):
             self._problem(f'{source}: dropped message in frame {a.frame_id!r} (expected '
                           f'{self.frame_id!r})', 'wrong_frame_id')
             return None
-        newest = self._newest_ns[source]
-        if newest is not None and a.stamp_ns > newest + self.max_future_s * NS:
-            self.counts['dropped_messages'] += 1
-            self._problem(f'{source}: dropped message stamped {(a.stamp_ns - newest) / NS:.1f} s '
-                          'in the future', 'future_stamp')
-            return None
-        self._newest_ns[source] = a.stamp_ns if newest is None or a.stamp_ns > newest or \
-            a.stamp_ns < newest - NS * 1e-3 else newest
         return a
 
     def _count_report(self, rep) -> None:
@@ -151,8 +155,11 @@ class FusionNode(Node):
 
     def _on_roadside(self, msg: TrackArray) -> None:
         a = self._convert(msg, 'roadside')
-        if a is None:
-            return
+        if a is not None:
+            for frame in self._admit(a, 'roadside'):
+                self._roadside_frame(frame)
+
+    def _roadside_frame(self, a: TrackArrays) -> None:
         self.rates['roadside'].tick()
         self.counts['roadside_frames'] += 1
         try:
@@ -178,6 +185,10 @@ class FusionNode(Node):
         if a is None:
             return
         self._last_vehicle_wall = now
+        for frame in self._admit(a, 'vehicle'):
+            self._vehicle_frame(frame, received)
+
+    def _vehicle_frame(self, a: TrackArrays, received: int) -> None:
         self.rates['vehicle'].tick()
         self.counts['vehicle_frames'] += 1
         try:

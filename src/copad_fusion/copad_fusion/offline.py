@@ -107,19 +107,20 @@ def _at_anchors(gv: AgentGrid, gi: AgentGrid, mode: str):
 
 
 def _pair_costs(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig, mode: str):
-    """Anchor cost (N, M) (infeasible cells = cost.infeasible) and feasibility (N, M).
+    """Anchor cost (N, M) (infeasible cells = cost.infeasible), feasibility (N, M), and the
+    'overlap' cost and feasibility when they were computed on the way (else None, None).
 
     mode 'scene': the scene's first/last history step; a pair that coexists at neither falls back
     to its own first/last common step. 'scene_strict': no fall-back. 'overlap': common steps.
     """
-    if mode == 'scene':
-        cost, feas, never = _anchor_costs(gv, gi, cfg, 'scene')
-        if never.any():
-            cost_o, feas_o, _ = _anchor_costs(gv, gi, cfg, 'overlap')
-            cost, feas = np.where(never, cost_o, cost), np.where(never, feas_o, feas)
-        return cost, feas
-    cost, feas, _ = _anchor_costs(gv, gi, cfg, 'overlap' if mode == 'overlap' else 'scene')
-    return cost, feas
+    if mode == 'overlap':
+        cost, feas, _ = _anchor_costs(gv, gi, cfg, 'overlap')
+        return cost, feas, cost, feas
+    cost, feas, never = _anchor_costs(gv, gi, cfg, 'scene')
+    if mode == 'scene' and never.any():
+        cost_o, feas_o, _ = _anchor_costs(gv, gi, cfg, 'overlap')
+        return np.where(never, cost_o, cost), np.where(never, feas_o, feas), cost_o, feas_o
+    return cost, feas, None, None
 
 
 def _anchor_costs(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig, mode: str):
@@ -169,27 +170,23 @@ def _groups(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
        the vehicle tracks (each step goes to the vehicle track whose span is nearest).
     """
     n, m, t = gv.num_agents, gi.num_agents, len(gv.timestamps)
-    cost, feas = _pair_costs(gv, gi, cfg, cfg.offline.anchor_mode)
+    cost, feas, cost_o, feas_o = _pair_costs(gv, gi, cfg, cfg.offline.anchor_mode)
     first = solve(cost, feas)
-    grp_v = [[int(a)] for a in first.matches[:, 0]]
-    grp_r = [[int(b)] for b in first.matches[:, 1]]
+    prim_v, prim_r = first.matches[:, 0], first.matches[:, 1]        # one group per pair
+    k = len(prim_v)
+    extra_v, extra_r = [], []                                        # (group, track) additions
     triples = [(int(a), int(b), float(cost[a, b])) for a, b in first.matches]
     free_v = np.ones(n, bool)
-    free_v[first.matches[:, 0]] = False
+    free_v[prim_v] = False
     free_r = np.ones(m, bool)
-    free_r[first.matches[:, 1]] = False
-    k = len(grp_v)
+    free_r[prim_r] = False
     if cfg.offline.stitch and k and (free_v.any() or free_r.any()):
-        if cfg.offline.anchor_mode == 'overlap':
-            cost_o, feas_o = cost, feas                              # the same matrix
-        else:
-            cost_o, feas_o = _pair_costs(gv, gi, cfg, 'overlap')
+        if cost_o is None:
+            cost_o, feas_o, _ = _anchor_costs(gv, gi, cfg, 'overlap')
         vv = gv.valid.astype(np.int64)
         vi = gi.valid.astype(np.int64)
-        busy_v = np.stack([gv.valid[g].any(axis=0) for g in grp_v]).astype(np.int64)   # (K, T)
-        busy_r = np.stack([gi.valid[g].any(axis=0) for g in grp_r]).astype(np.int64)
-        prim_v = np.array([g[0] for g in grp_v])
-        prim_r = np.array([g[0] for g in grp_r])
+        busy_v = vv[prim_v].copy()                                   # (K, T) steps taken
+        busy_r = vi[prim_r].copy()
         for _ in range(3):
             added = False
             u = np.flatnonzero(free_v)                               # (a) extra vehicle tracks
@@ -197,7 +194,7 @@ def _groups(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
                 f = feas_o[u][:, prim_r] & ((vv[u] @ busy_v.T) == 0)
                 res = solve(np.where(f, cost_o[u][:, prim_r], cfg.cost.infeasible), f)
                 for a, g in res.matches:
-                    grp_v[g].append(int(u[a]))
+                    extra_v.append((int(g), int(u[a])))
                     triples.append((int(u[a]), int(prim_r[g]), float(cost_o[u[a], prim_r[g]])))
                     free_v[u[a]] = False
                     busy_v[g] |= vv[u[a]]
@@ -207,31 +204,34 @@ def _groups(gv: AgentGrid, gi: AgentGrid, cfg: FusionConfig):
                 f = feas_o[prim_v][:, u].T & ((vi[u] @ busy_r.T) == 0)
                 res = solve(np.where(f, cost_o[prim_v][:, u].T, cfg.cost.infeasible), f)
                 for a, g in res.matches:
-                    grp_r[g].append(int(u[a]))
+                    extra_r.append((int(g), int(u[a])))
                     triples.append((int(prim_v[g]), int(u[a]), float(cost_o[prim_v[g], u[a]])))
                     free_r[u[a]] = False
                     busy_r[g] |= vi[u[a]]
                     added = True
             if not added:
                 break
-    veh_idx, road_src = [], []
-    steps = np.arange(t)
-    for gvs, grs in zip(grp_v, grp_r):
-        rs = np.full(t, -1, np.int64)
-        for r in grs:
-            rs[gi.valid[r]] = r
-        if len(gvs) == 1:
-            veh_idx.append(gvs[0])
-            road_src.append(rs)
-            continue
-        spans = [(np.argmax(gv.valid[v]), t - 1 - np.argmax(gv.valid[v][::-1])) for v in gvs]
-        dist = np.stack([np.maximum(np.maximum(a - steps, 0), steps - b) for a, b in spans])
-        owner = np.argmin(dist, axis=0)                              # (T,) nearest span
-        for j, v in enumerate(gvs):
-            veh_idx.append(v)
-            road_src.append(np.where(owner == j, rs, -1))
-    veh_idx = np.array(veh_idx, np.int64)
-    road_src = np.stack(road_src) if road_src else np.zeros((0, t), np.int64)
+    # Roadside source per step of each group (its roadside tracks are disjoint in time).
+    rs = np.where(gi.valid[prim_r], prim_r[:, None], -1)             # (K, T)
+    for g, r in extra_r:
+        rs[g] = np.where(gi.valid[r], r, rs[g])
+    veh_idx, road_src = [prim_v.astype(np.int64)], [rs]
+    if extra_v:                      # split the roadside steps between the group's vehicle tracks
+        steps = np.arange(t)
+        members: dict = {}
+        for g, v in extra_v:
+            members.setdefault(g, [int(prim_v[g])]).append(v)
+        for g, vs in members.items():
+            spans = [(np.argmax(gv.valid[v]), t - 1 - np.argmax(gv.valid[v][::-1])) for v in vs]
+            dist = np.stack([np.maximum(np.maximum(a - steps, 0), steps - b) for a, b in spans])
+            owner = np.argmin(dist, axis=0)                          # (T,) nearest span
+            group_rs = rs[g].copy()
+            rs[g] = np.where(owner == 0, group_rs, -1)               # the primary keeps its part
+            veh_idx.append(np.array(vs[1:], np.int64))
+            road_src.append(np.stack([np.where(owner == j, group_rs, -1)
+                                      for j in range(1, len(vs))]))
+    veh_idx = np.concatenate(veh_idx)
+    road_src = np.concatenate(road_src) if k else np.zeros((0, t), np.int64)
     return veh_idx, road_src, triples, np.flatnonzero(free_v), np.flatnonzero(free_r)
 
 
@@ -293,44 +293,43 @@ def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
     p0[..., 1, 1] = np.where(w[..., 1] > 0, 1.0 / wsafe[..., 1], cfg.noise.initial_velocity_std ** 2)
     zc[..., 1, :] *= (w[..., 1] > 0)[..., None]                           # no velocity info -> 0
     w = np.where(init[..., None], 0.0, w)                                  # the init step: no update
-    # Per-component flat arrays (K,) make each step ~60 cheap element-wise operations.
+    # Flat arrays, (K,) for the shared 2x2 covariance and (2, K) = (x|y axis, pair) for the state,
+    # keep each step to ~45 cheap element-wise operations.
     q = cfg.noise.process_accel_std ** 2
     qa, qb, qc = 0.25 * dt ** 4 * q, 0.5 * dt ** 3 * q, dt ** 2 * q         # Q = [[qa, qb], [qb, qc]]
     wp_all, wv_all = w[..., 0].T.copy(), w[..., 1].T.copy()                # (T, K)
-    zc_t = np.ascontiguousarray(np.moveaxis(zc, 1, 0))                     # (T, K, 2, 2)
+    zp_all = np.ascontiguousarray(zc[:, :, 0, :].transpose(1, 2, 0))       # (T, 2, K) position
+    zv_all = np.ascontiguousarray(zc[:, :, 1, :].transpose(1, 2, 0))       # (T, 2, K) velocity
     starts = [np.flatnonzero(init[:, s]) for s in range(t)]
-    px, py, vx, vy = (np.zeros(k) for _ in range(4))
+    pos, vel = np.zeros((2, k)), np.zeros((2, k))
     p11, p12, p22 = np.ones(k), np.zeros(k), np.ones(k)
-    out = np.zeros((t, 7, k))                                               # px py vx vy p11 p12 p22
+    xs_t = np.zeros((t, 4, k))                                              # x y vx vy
+    ps_t = np.zeros((t, 3, k))                                              # p11 p12 p22
     for s in range(t):
         if s:                                                               # predict
-            px = px + dt * vx
-            py = py + dt * vy
+            pos = pos + dt * vel
             p11 = p11 + (2.0 * dt) * p12 + (dt * dt) * p22 + qa
             p12 = p12 + dt * p22 + qb
             p22 = p22 + qc
         r = starts[s]
-        if r.size:                                                          # track starts
-            z0 = zc_t[s, r]
-            px[r], py[r], vx[r], vy[r] = z0[:, 0, 0], z0[:, 0, 1], z0[:, 1, 0], z0[:, 1, 1]
+        if r.size:                                                          # tracks starting
+            pos[:, r], vel[:, r] = zp_all[s][:, r], zv_all[s][:, r]
             p11[r], p12[r], p22[r] = p0[r, s, 0, 0], 0.0, p0[r, s, 1, 1]
         wp, wv = wp_all[s], wv_all[s]
         a, b, c, d = p11 * wp, p12 * wv, p12 * wp, p22 * wv                 # P W
         e = a * d - b * c
         den = 1.0 / (1.0 + a + d + e)
         g11, g12, g21, g22 = (a + e) * den, b * den, c * den, (d + e) * den  # gain K
-        z = zc_t[s]
-        rpx, rpy, rvx, rvy = z[:, 0, 0] - px, z[:, 0, 1] - py, z[:, 1, 0] - vx, z[:, 1, 1] - vy
-        px = px + g11 * rpx + g12 * rvx
-        py = py + g11 * rpy + g12 * rvy
-        vx = vx + g21 * rpx + g22 * rvx
-        vy = vy + g21 * rpy + g22 * rvy
+        rp, rv = zp_all[s] - pos, zv_all[s] - vel                          # innovations
+        pos = pos + g11 * rp + g12 * rv
+        vel = vel + g21 * rp + g22 * rv
         p11, p12, p22 = (p11 - g11 * p11 - g12 * p12, p12 - g11 * p12 - g12 * p22,
                          p22 - g21 * p12 - g22 * p22)
-        out[s] = (px, py, vx, vy, p11, p12, p22)
-    xs = out[:, :4].transpose(2, 0, 1)                                       # (K, T, 4)
+        xs_t[s, :2], xs_t[s, 2:] = pos, vel
+        ps_t[s] = (p11, p12, p22)
+    xs = xs_t.transpose(2, 0, 1)                                             # (K, T, 4)
     Ps = np.zeros((k, t, 2, 2))
-    Ps[..., 0, 0], Ps[..., 0, 1], Ps[..., 1, 1] = out[:, 4].T, out[:, 5].T, out[:, 6].T
+    Ps[..., 0, 0], Ps[..., 0, 1], Ps[..., 1, 1] = ps_t[:, 0].T, ps_t[:, 1].T, ps_t[:, 2].T
     Ps[..., 1, 0] = Ps[..., 0, 1]
     return xs, Ps
 

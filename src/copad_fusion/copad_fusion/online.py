@@ -28,7 +28,7 @@ frame came for ``vehicle_silent_after`` (those frames carry the roadside tracks 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -60,8 +60,8 @@ class FusedFrame:
     n_kept: int = 0                               # bindings kept by hysteresis
     n_new_pairs: int = 0                          # pairs made by the assignment this frame
     n_truncated: int = 0                          # output tracks beyond caps.max_fused_tracks
-    vehicle_report: ValidationReport | None = None
-    roadside_report: ValidationReport | None = None
+    vehicle_report: ValidationReport | None = None  # this vehicle frame's sanitising
+    roadside_report: ValidationReport | None = None  # that of the roadside frame fused (if any)
 
     def __len__(self) -> int:
         return len(self.tracks)
@@ -124,6 +124,7 @@ class OnlineFusion:
         self._veh_prev = None
         self._road = None                  # cleaned, un-flipped latest roadside frame
         self._road_stamp = None
+        self._road_report = None
         self._pending_reset = False
         self._fid = np.zeros(0, np.uint64)
         self._vid = np.zeros(0, np.uint64)
@@ -169,15 +170,14 @@ class OnlineFusion:
         else:
             clean, rep = tracks, ValidationReport('roadside', len(tracks), len(tracks))
         if len(clean):
-            clean = clean.take(slice(None))       # own copy (heading is rewritten below)
             head = unflip_headings(clean.heading, clean.velocity, cfg.online.min_speed_for_unflip)
             if prev is not None and len(prev):       # slow tracks: continuity with the last frame
                 j = _Index(prev.ids).find(clean.ids)
                 slow = (np.hypot(clean.velocity[:, 0], clean.velocity[:, 1])
                         < cfg.online.min_speed_for_unflip) & (j >= 0)
                 head[slow] = align_mod_pi(head[slow], prev.heading[j[slow]])
-            clean.heading = head
-        self._road, self._road_stamp = clean, stamp
+            clean = replace(clean, heading=head)      # a new batch; the input is not modified
+        self._road, self._road_stamp, self._road_report = clean, stamp, rep
         return rep
 
     def update_vehicle(self, stamp: float, tracks: TrackBatch) -> FusedFrame:
@@ -202,6 +202,7 @@ class OnlineFusion:
         self._veh_prev, self._veh_stamp = veh, stamp
         frame = self._fuse(stamp, veh)
         frame.reset, frame.vehicle_report = reset, vrep
+        frame.roadside_report = self._road_report if frame.roadside_used else None
         return frame
 
     def tick(self, stamp: float) -> FusedFrame | None:
@@ -278,9 +279,9 @@ class OnlineFusion:
         src_r = np.concatenate([pr, ro])                   # roadside track of outputs 0..n_p, tail
 
         # --- 3. identities: heir = output containing the old vehicle track, else its roadside one
-        ent_of_v = np.empty(nv, np.int64)
+        ent_of_v = np.full(nv + 1, -1, np.int64)          # [-1] (absent) -> -1
         ent_of_v[src_v] = np.arange(n_p + n_vo)
-        ent_of_r = np.empty(nr, np.int64)
+        ent_of_r = np.full(nr + 1, -1, np.int64)
         ent_of_r[pr] = np.arange(n_p)
         ent_of_r[ro] = n_p + n_vo + np.arange(len(ro))
         heir = np.where(e_v >= 0, ent_of_v[e_v], np.where(e_r >= 0, ent_of_r[e_r], -1))

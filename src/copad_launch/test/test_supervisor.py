@@ -129,7 +129,9 @@ def test_kill_9_of_a_child_is_reported(tmp_path):
 
 def test_ros2_launch_file_compiles():
     """Only compiled: launch/launch_ros are not installable here (README says so)."""
-    import py_compile
+    import ast
     from pathlib import Path
     path = Path(__file__).resolve().parents[1] / 'launch' / 'copad.launch.py'
-    py_compile.compile(str(path), doraise=True, cfile=os.devnull)
+    tree = ast.parse(path.read_text(), str(path))
+    names = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert 'generate_launch_description' in names

@@ -51,24 +51,27 @@ def _measure(cfg_dict: dict, agents: int, lanes: int, threads: int, repeats: int
     model = CoPAD(cfg).eval()
     batch = synthetic_batch(cfg, agents, lanes)
     base = _rss_mb()
-    times = []
+    times, cpu = [], []
     with torch.inference_mode():
         for i in range(warmup + repeats):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             model(batch)
             if i >= warmup:
                 times.append(time.perf_counter() - t)
+                cpu.append(time.process_time() - c)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0       # KiB -> MiB
     return {'agents': agents, 'lane_vectors': int(batch.lane_mask.sum()),
             'p50_ms': _percentile(times, 50), 'p99_ms': _percentile(times, 99),
-            'mean_ms': float(np.mean(times) * 1e3), 'peak_rss_delta_mb': max(0.0, peak - base),
+            'mean_ms': float(np.mean(times) * 1e3), 'cpu_p50_ms': _percentile(cpu, 50),
+            'peak_rss_delta_mb': max(0.0, peak - base),
             'repeats': repeats}
 
 
 def bench_forward(cfg: CoPADConfig | None = None, agents=(8, 32, 64, 128), lanes: int = 200,
                   threads: int = 2, repeats: int = 20, warmup: int = 3,
                   subprocess_memory: bool = True) -> dict:
-    """Forward latency p50/p99 (inference mode, one scene) per agent count, and the peak RSS
+    """Forward latency p50/p99 (inference mode, one scene) per agent count, the CPU time of a
+    forward (all threads; with one thread a load-independent cost measure), and the peak RSS
     growth during the forward passes (measured in a fresh process per size when
     ``subprocess_memory``, else in this process, where earlier peaks may hide later ones)."""
     cfg = cfg or CoPADConfig()
@@ -89,8 +92,10 @@ def bench_forward(cfg: CoPADConfig | None = None, agents=(8, 32, 64, 128), lanes
                        for n in agents]
         finally:
             torch.set_num_threads(old)
+    import os
     return {'threads': threads, 'parameters': params, 'results': results,
-            'device': 'cpu', 'cpu': platform.processor() or platform.machine()}
+            'device': 'cpu', 'cpu': platform.processor() or platform.machine(),
+            'load_average': os.getloadavg(), 'cpu_count': os.cpu_count()}
 
 
 def bench_preprocess(cfg: CoPADConfig | None = None, scenes: int = 5, agents: int = 30) -> dict:

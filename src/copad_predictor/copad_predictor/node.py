@@ -26,9 +26,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArray
 from copad_msgs_py import convert
-from copad_msgs_py.arrays import PredictionArrays
+from copad_msgs_py.cdr import encode_prediction_array
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from copad_msgs_py.spin import spin_resilient
+from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
 from copad_predictor.inference import Forecaster
 from copad_predictor.live import LivePredictor
@@ -75,10 +76,15 @@ class PredictorNode(Node):
                                                      read_only=True, irange=(1, 100000))).value
         self.rate_hz = p('predict_rate_hz', 0.0, _desc('0 = every frame', frange=(0.0, 100.0))).value
         self.markers = p('publish_markers', True, _desc('publish RViz markers')).value
+        self.marker_rate_hz = p('marker_rate_hz', 2.0, _desc('markers published at most this often '
+                                                             '(visualisation only)',
+                                                             frange=(0.1, 100.0))).value
         self.line_width = p('marker_line_width', 0.3, _desc('marker line width [m]',
                                                             frange=(0.01, 5.0))).value
-        self.max_future_s = p('max_future_stamp_s', 5.0, _desc('drop frames this far ahead [s]',
-                                                               frange=(0.1, 3600.0))).value
+        self.max_future_s = p('max_future_stamp_s', 5.0, _desc(
+            'a frame this far ahead is dropped unless the next confirms the jump [s]',
+            read_only=True, frange=(0.1, 3600.0))).value
+        self.stamp_guard = StampGuard(self.max_future_s)
         period = p('diagnostics_period_s', 1.0, _desc('diagnostics period [s]', read_only=True,
                                                       frange=(0.1, 60.0))).value
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -102,6 +108,7 @@ class PredictorNode(Node):
         self._cond = threading.Condition(self._lock)
         self._pending = None            # (stamp_ns, receive_monotonic_ns, ids) of the newest frame
         self._last_predict = 0.0
+        self._last_markers = 0.0
         self._closing = False
 
         self.pub = self.create_publisher(PredictionArray, 'v2x/predictions', PREDICTIONS_QOS)
@@ -148,12 +155,15 @@ class PredictorNode(Node):
             self._problem(f'dropped fused frame in frame {arrays.frame_id!r} (expected '
                           f'{self.frame_id!r})')
             return
-        newest = self.history._stamp_ns if self.history._step is not None else None
-        if newest is not None and arrays.stamp_ns > newest + self.max_future_s * 1e9:
-            self.counts['dropped_messages'] += 1
-            self._problem(f'dropped fused frame stamped {(arrays.stamp_ns - newest) / 1e9:.1f} s '
-                          'ahead of the last one')
-            return
+        before = self.stamp_guard.dropped
+        frames = self.stamp_guard.admit(arrays.stamp_ns, arrays)
+        if self.stamp_guard.dropped > before:
+            self.counts['dropped_messages'] += self.stamp_guard.dropped - before
+            self._problem(f'fused frame: {self.stamp_guard.last_reason}')
+        for frame in frames:
+            self._store(frame, received)
+
+    def _store(self, arrays, received: int) -> None:
         with self._cond:
             report = self.live.add_frame(arrays)
             if report.dropped_tracks:
@@ -219,11 +229,15 @@ class PredictorNode(Node):
         if fallback_reason:
             self.counts['model_failures'] += 1
             self._problem(f'model failed, constant velocity used: {fallback_reason}')
-        self.pub.publish(convert.arrays_to_prediction_array(arrays))
+        # Serialized straight from numpy (copad_msgs_py.cdr): building ~20k Point objects per
+        # frame would cost more than the model.
+        self.pub.publish(encode_prediction_array(arrays))
         self.latency.add((time.monotonic_ns() - received) / 1e9)
         self.rate.tick()
         self.counts['predicted'] += 1
-        if self.markers:
+        now = time.monotonic()
+        if self.markers and now - self._last_markers >= 1.0 / self.marker_rate_hz:
+            self._last_markers = now
             self.marker_pub.publish(self._markers(arrays))
 
     def _markers(self, p: PredictionArrays) -> MarkerArray:

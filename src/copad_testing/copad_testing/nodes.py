@@ -53,9 +53,15 @@ def sample_bag() -> Path:
 
 def play_bag(isolation, bag: str | Path | None = None, *, rate: float = 1.0, loop: bool = False,
              clock: bool = False, topics: list[str] | None = None, wait_for_subscribers: int = 0,
-             delay: float = 0.0, name: str = 'play'):
-    """``copad-bag play`` of ``bag`` (default: the committed sample)."""
+             delay: float = 0.0, start: float = 0.0, duration: float | None = None,
+             name: str = 'play'):
+    """``copad-bag play`` of ``bag`` (default: the committed sample); ``start``/``duration``
+    in bag seconds select a part of it."""
     argv = ['copad-bag', 'play', str(bag or sample_bag()), '--rate', str(rate)]
+    if start:
+        argv += ['--start', str(start)]
+    if duration:
+        argv += ['--duration', str(duration)]
     if loop:
         argv.append('--loop')
     if clock:

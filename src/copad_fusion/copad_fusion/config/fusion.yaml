@@ -15,7 +15,7 @@ copad_fusion:
     noise.roadside.position_std: 0.6
     noise.roadside.velocity_std: 1.5
     noise.roadside.use_velocity: true
-    noise.process_accel_std: 2.0
+    noise.process_accel_std: 4.0
     noise.initial_velocity_std: 5.0
     offline.history_steps: 50
     offline.anchor_mode: scene

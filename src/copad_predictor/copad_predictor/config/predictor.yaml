@@ -12,6 +12,7 @@ copad_predictor:
     max_agents: 256           # history capacity and per-frame cap (extra tracks dropped, counted)
     predict_rate_hz: 0.0      # 0 = predict every fused frame; > 0 = at most this rate
     publish_markers: true
+    marker_rate_hz: 2.0        # markers at most this often (visualisation only)
     marker_line_width: 0.3
-    max_future_stamp_s: 5.0   # frames stamped further ahead of the newest accepted stamp are dropped
+    max_future_stamp_s: 5.0   # a frame this far ahead is dropped unless the next one confirms the jump
     diagnostics_period_s: 1.0

@@ -1,0 +1,105 @@
+"""Evaluation metrics on a hand-computed example, and the end-to-end scoring of all methods."""
+import json
+
+import numpy as np
+import pytest
+
+from copad_dataset.scene import Scene, ViewTracks
+from copad_fusion import evaluation as ev
+from copad_fusion.synthetic import make_scene, make_view
+
+T0 = 1626158000.0
+H = np.arange(50)
+
+
+def _hand_scene():
+    # Ground truth: agent a drives along x at 5 m/s; agent b stands at (0, 30).
+    gt = ViewTracks.concatenate([
+        make_view(['a'] * 50, H, np.stack([0.5 * H, np.zeros(50)], 1), velocity=(5.0, 0.0)),
+        make_view(['b'] * 50, H, np.tile([0.0, 30.0], (50, 1)))]).sorted()
+    gt.car_side_id = np.where(gt.track_id == 'a',
+                              np.where(gt.timestamp < T0 + 2.45, 'c1', 'c2'), '').astype('<U32')
+    gt.road_side_id = np.where(gt.track_id == 'a', 'r1', 'r9').astype('<U32')
+    first, second = np.arange(25), np.arange(25, 50)
+    parts = [
+        make_view(['x'] * 25, first, np.stack([0.5 * first, np.full(25, 0.3)], 1), heading=0.1),
+        # the same agent continues under another id, heading reported flipped (+pi): error 0.2
+        make_view(['y'] * 25, second, np.stack([0.5 * second, np.full(25, 0.4)], 1),
+                  heading=np.pi + 0.2),
+        make_view(['z'] * 10, np.arange(10), np.tile([0.0, 30.0], (10, 1))),   # b, 10 steps
+        make_view(['f'] * 5, np.arange(5), np.tile([500.0, 500.0], (5, 1))),   # false track
+        make_view(['d'] * 5, np.arange(5), np.stack([0.5 * np.arange(5), np.ones(5)], 1)),  # dup
+    ]
+    tracks = ViewTracks.concatenate(parts).sorted()
+    tracks.car_side_id = np.select([tracks.track_id == 'x', tracks.track_id == 'y'],
+                                   ['c1', 'c2'], '').astype('<U32')
+    tracks.road_side_id = np.select([tracks.track_id == 'x', tracks.track_id == 'y'],
+                                    ['r1', 'r9'], '').astype('<U32')   # y merged with b's r9
+    sc = Scene(scene_id='1', split='val', vehicle=tracks, ground_truth=gt)
+    return sc, tracks
+
+
+def test_metrics_on_a_hand_computed_example():
+    sc, tracks = _hand_scene()
+    c = ev.score_tracks(sc, tracks)
+    s = ev.summarize(c)
+    assert c['gt_agent_steps'] == 100
+    assert s['completeness'] == pytest.approx(60 / 100)
+    assert s['rmse'] == pytest.approx(np.sqrt((25 * 0.09 + 25 * 0.16) / 60))
+    assert s['heading_err_deg'] == pytest.approx(np.degrees(0.15))   # b stands: not counted
+    assert s['id_switches'] == 1
+    assert s['tracks'] == 5
+    assert s['false_tracks'] == 2            # f (far away) and d (never assigned: a duplicate)
+    assert s['false_rows'] == 5 and s['duplicate_rows'] == 5
+    assert s['merges'] == 2 and s['wrong_merges'] == 1
+
+
+def test_scoring_needs_ground_truth():
+    sc, tracks = _hand_scene()
+    sc.ground_truth = None
+    with pytest.raises(ValueError):
+        ev.score_tracks(sc, tracks)
+
+
+def test_all_methods_on_a_synthetic_scene():
+    sc = make_scene(11)
+    res = ev.evaluate_scene(sc)
+    assert set(res) == set(ev.METHODS)
+    summ = ev.aggregate([res])
+    # fusing the roadside view completes the vehicle view; the fusions keep almost all coverage
+    assert summ['offline_fusion']['completeness'] > summ['vehicle_only']['completeness'] + 0.1
+    assert summ['online_fusion']['completeness'] > summ['vehicle_only']['completeness'] + 0.1
+    assert summ['offline_fusion']['rmse'] < summ['roadside_only']['rmse']
+    assert summ['offline_fusion']['wrong_merges'] == 0
+    md = ev.markdown_table(summ, 1)
+    assert '| offline_fusion |' in md and '| ppvic |' in md
+
+
+def test_run_online_rows_carry_source_ids_and_latency_option():
+    sc = make_scene(12)
+    rows = ev.run_online(sc)
+    fused = rows.from_side == 'fused'
+    assert fused.any() and np.all(rows.car_side_id[fused] != '') and np.all(rows.road_side_id[fused] != '')
+    assert set(rows.car_side_id[rows.car_side_id != '']) <= set(sc.vehicle.track_id)
+    assert set(rows.road_side_id[rows.road_side_id != '']) <= set(sc.infrastructure.track_id)
+    late = ev.run_online(sc, latency_steps=2)
+    assert len(late) > 0
+
+
+def test_main_writes_json_and_markdown(tmp_path):
+    from copad_dataset.writer import write_scene
+    for i in range(2):
+        s = make_scene(20 + i, n_agents=15, scene_id=str(100 + i))
+        write_scene(tmp_path / 'ds', s)
+    out_j, out_m = tmp_path / 'e.json', tmp_path / 'e.md'
+    assert ev.main([str(tmp_path / 'ds'), '--json', str(out_j), '--markdown', str(out_m)]) == 0
+    data = json.loads(out_j.read_text())
+    assert data['scenes'] == 2 and set(data['methods']) == set(ev.METHODS)
+    assert '| vehicle_only |' in out_m.read_text()
+
+
+def test_main_help(capsys):
+    with pytest.raises(SystemExit) as e:
+        ev.main(['--help'])
+    assert e.value.code == 0
+    assert 'copad-fusion-eval' in capsys.readouterr().out

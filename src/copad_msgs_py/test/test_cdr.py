@@ -1,0 +1,43 @@
+"""The fast PredictionArray encoder writes what rclpy and rosbags read back exactly."""
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from copad_msgs.msg import PredictionArray
+from copad_msgs_py import convert
+from copad_msgs_py.arrays import PredictionArrays
+from copad_msgs_py.cdr import encode_prediction_array
+from copad_msgs_py.typestore import typestore
+
+
+def sample(n=4, k=6, t=50, scales=True, seed=0):
+    rng = np.random.default_rng(seed)
+    return PredictionArrays(
+        stamp_ns=1_646_000_061_800_000_000, frame_id='map', time_step_ns=100_000_000,
+        model='copad:copad_sim.pt', track_id=rng.integers(0, 2**63, n, dtype=np.uint64),
+        type=rng.integers(0, 5, n).astype(np.uint8), sub_type=rng.integers(0, 11, n).astype(np.uint8),
+        probability=rng.dirichlet(np.ones(k), n).astype(np.float32),
+        positions=rng.normal(419000.0, 50.0, (n, k, t, 2)),
+        scales=rng.uniform(0.1, 3.0, (n, k, t, 2)) if scales else None)
+
+
+@pytest.mark.parametrize('n,scales', [(4, True), (3, False), (0, False), (1, True)])
+def test_fast_encoding_decodes_to_the_same_values(n, scales):
+    p = sample(n, scales=scales)
+    raw = encode_prediction_array(p)
+    for msg in (deserialize_message(raw, PredictionArray),
+                typestore().deserialize_cdr(raw, 'copad_msgs/msg/PredictionArray')):
+        back = convert.prediction_array_to_arrays(msg)
+        if n == 0:                       # no agents: K and T are not in the message
+            assert len(back) == 0 and back.stamp_ns == p.stamp_ns
+            continue
+        np.testing.assert_array_equal(back.positions, p.positions)
+        np.testing.assert_array_equal(back.probability, p.probability)
+        np.testing.assert_array_equal(back.track_id, p.track_id)
+        np.testing.assert_array_equal(back.type, p.type)
+        assert (back.scales is None) == (p.scales is None)
+        if scales:
+            np.testing.assert_array_equal(back.scales, p.scales)
+        assert (back.stamp_ns, back.model, back.time_step_ns) == (p.stamp_ns, p.model, 100_000_000)
+    # same length as what rclpy itself serialises (padding aside, the layout is identical)
+    assert len(raw) == len(serialize_message(convert.arrays_to_prediction_array(p)))
