@@ -81,14 +81,14 @@ def load_run(record: Path):
 def load_truth(bag: Path):
     from copad_bag.reader import Bag
     from copad_msgs_py import convert
-    gt, lanes = [], None
+    gt, maps = [], []          # one map per scene, in scene order
     with Bag(bag) as b:
         for topic, _, msg in b.messages(['/v2x/ground_truth/tracks', '/v2x/map']):
             if topic == '/v2x/map':
-                lanes = lanes if lanes is not None else convert.lane_map_to_lanes(msg)
+                maps.append(convert.lane_map_to_lanes(msg))
             else:
                 gt.append(convert.track_array_to_arrays(msg, strict=False))
-    return gt, lanes
+    return gt, maps
 
 
 def latency_ms(preds, vehicle_recv) -> dict:
@@ -100,7 +100,7 @@ def latency_ms(preds, vehicle_recv) -> dict:
             'count': int(a.size)}
 
 
-def plot(path: Path, preds, fused, gt_frames, lanes, n: int = 3) -> None:
+def plot(path: Path, preds, fused, gt_frames, maps, n: int = 3) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -116,7 +116,8 @@ def plot(path: Path, preds, fused, gt_frames, lanes, n: int = 3) -> None:
     for ax, s in zip(axes[0], stamps):
         p, f = by_stamp[s], fused_by[s]
         centre = f.position[:, :2].mean(axis=0)
-        for lane in lanes or []:
+        scene = next(k for k, seg in enumerate(gt.segments) if s in seg)
+        for lane in maps[scene] if scene < len(maps) else []:
             c = np.asarray(lane.centerline)
             ax.plot(c[:, 0] - centre[0], c[:, 1] - centre[1], color='0.8', lw=0.8, zorder=0)
         hist = [g for g in fused if s - 5 * 10**9 < g.stamp_ns <= s]
@@ -176,7 +177,7 @@ def main(argv=None) -> int:
         vonly = run_pipeline(bag, out, env, vehicle_only=True, rate=args.vehicle_only_rate,
                              checkpoint=args.checkpoint, timeout=timeout)
 
-    gt, lanes = load_truth(bag)
+    gt, maps = load_truth(bag)
     results = {'bag': str(bag), 'runs': {}}
     rows = []
     for name, record in (('cooperative', coop), ('vehicle-only', vonly)):
@@ -186,20 +187,21 @@ def main(argv=None) -> int:
         model = preds[0][1].model
         pa = [p for _, p in preds]
         res_model = evaluate(pa, fused, gt)
-        res_cv = evaluate(replay(fused, Forecaster('none'), lanes), fused, gt)
+        res_cv = evaluate(replay(fused, Forecaster('none')), fused, gt)
         lat = latency_ms(preds, vehicle)
         results['runs'][name] = {'model': model, 'predictions': len(pa), 'fused_frames': len(fused),
                                  'model_metrics': res_model, 'cv_metrics': res_cv,
                                  'latency': lat}
         rows.append((name, model, res_model, res_cv))
         if name == 'cooperative':
-            plot(out / 'demo.png', preds, fused, gt, lanes)
+            plot(out / 'demo.png', preds, fused, gt, maps)
 
     md = ['| fusion | predictor | target minADE | minFDE | MR | n | all-agents minADE | minFDE '
           '| MR | n |', '|---|---|---|---|---|---|---|---|---|---|']
     for name, model, rm, rc in rows:
-        md.append(f'| {name} | {model} | {fmt(rm["target"])} | {fmt(rm["all"])} |')
-        md.append(f'| {name} | constant velocity | {fmt(rc["target"])} | {fmt(rc["all"])} |')
+        md.append(f'| {name} | {model} (node, recorded) | {fmt(rm["target"])} | {fmt(rm["all"])} |')
+        md.append(f'| {name} | constant velocity (replayed offline) | {fmt(rc["target"])} | '
+                  f'{fmt(rc["all"])} |')
     lat = results['runs']['cooperative']['latency']
     md.append('')
     md.append(f'End-to-end latency (vehicle frame received -> prediction received, cooperative '

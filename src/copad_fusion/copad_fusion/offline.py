@@ -300,7 +300,8 @@ def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
     wp_all, wv_all = w[..., 0].T.copy(), w[..., 1].T.copy()                # (T, K)
     zp_all = np.ascontiguousarray(zc[:, :, 0, :].transpose(1, 2, 0))       # (T, 2, K) position
     zv_all = np.ascontiguousarray(zc[:, :, 1, :].transpose(1, 2, 0))       # (T, 2, K) velocity
-    starts = [np.flatnonzero(init[:, s]) for s in range(t)]
+    has = measured.any(axis=1)
+    starts = {int(u): np.flatnonzero(has & (first == u)) for u in np.unique(first[has])}
     pos, vel = np.zeros((2, k)), np.zeros((2, k))
     p11, p12, p22 = np.ones(k), np.zeros(k), np.ones(k)
     xs_t = np.zeros((t, 4, k))                                              # x y vx vy
@@ -311,8 +312,8 @@ def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
             p11 = p11 + (2.0 * dt) * p12 + (dt * dt) * p22 + qa
             p12 = p12 + dt * p22 + qb
             p22 = p22 + qc
-        r = starts[s]
-        if r.size:                                                          # tracks starting
+        r = starts.get(s)
+        if r is not None:                                                   # tracks starting
             pos[:, r], vel[:, r] = zp_all[s][:, r], zv_all[s][:, r]
             p11[r], p12[r], p22[r] = p0[r, s, 0, 0], 0.0, p0[r, s, 1, 1]
         wp, wv = wp_all[s], wv_all[s]

@@ -83,3 +83,18 @@ def test_constant_velocity_baseline():
     # Seen once: stands still.
     t2, _, _ = constant_velocity(np.ones((1, 4, 2)), np.array([[False, False, False, True]]), 3)
     assert np.allclose(t2, 1.0)
+
+
+def test_constant_velocity_fit_is_robust_to_position_noise():
+    rng = np.random.default_rng(0)
+    n, t = 200, 50
+    truth = np.zeros((n, t, 2))
+    truth[:, :, 0] = np.arange(t)                   # 1 m per step
+    noisy = truth + rng.normal(0, 0.3, truth.shape)
+    valid = np.ones((n, t), bool)
+    fit, _, _ = constant_velocity(noisy, valid, future_steps=50, fit_steps=10)
+    two, _, _ = constant_velocity(noisy, valid, future_steps=50, fit_steps=2)
+    end_truth = t - 1 + 50
+    err_fit = np.abs(fit[:, 0, -1, 0] - end_truth).mean()
+    err_two = np.abs(two[:, 0, -1, 0] - end_truth).mean()
+    assert err_fit < 0.3 * err_two
