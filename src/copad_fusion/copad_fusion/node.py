@@ -102,6 +102,11 @@ class FusionNode(Node):
                                  TRACKS_QOS)
         self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS)
         self.create_timer(period, self._publish_diagnostics)
+        self.get_logger().info(
+            f'fusing {self.resolve_topic_name("v2x/vehicle/tracks")} + '
+            f'{self.resolve_topic_name("v2x/infrastructure/tracks")} -> '
+            f'{self.resolve_topic_name("v2x/fused/tracks")} (gate {self.config.gate.max_distance} m, '
+            f'max roadside age {self.config.online.max_roadside_age} s)')
 
     def _on_set(self, params):
         for prm in params:

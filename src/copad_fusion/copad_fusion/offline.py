@@ -10,25 +10,29 @@ Steps of :func:`fuse_scene`:
    is not fused (the model's targets are the vehicle-side future, copied unchanged when
    ``offline.include_future``).
 2. Both views are put on the grid; roadside headings are un-flipped (:func:`angles.unflip_grid`).
-3. Matching ONCE per scene on two anchor steps. ``anchor_mode='scene'`` (the paper): the first
-   and the last history step. For a pair, the cost is the mean of the association costs
-   (:mod:`association`: distance + heading term mod pi) over the anchors where BOTH tracks exist;
-   a pair is feasible when the classes are compatible, at least one anchor has both tracks, and
-   every such anchor is inside the gates. A pair of tracks that never coexist at an anchor is not
-   matched (short tracks in the middle of the history stay unmatched, as in the paper).
-   ``anchor_mode='overlap'``: the anchors are the first and the last step the two tracks have in
-   common (a generalisation that also matches short tracks).
-4. Each matched pair is Kalman-filtered over the history (constant velocity, sec. kalman): at
-   every step the vehicle and the roadside measurement, where present, are both applied with
-   their own R (information form, :func:`kalman.update_information`), so a gap in one view is
-   filled by the other. Rows are written at every step where either view saw the object.
-5. Unmatched tracks of both views are kept unchanged (roadside headings un-flipped).
+3. Matching ONCE per scene on two anchor steps (:func:`_pair_costs`). ``anchor_mode='scene'``
+   (default, the paper): the first and the last history step. For a pair, the cost is the mean of
+   the association costs (:mod:`association`: distance + heading term mod pi) over the anchors
+   where BOTH tracks exist (a track seen at only one anchor uses that one); a pair is feasible
+   when the classes are compatible and every such anchor is inside the gates. A pair that
+   coexists at neither anchor falls back to its own first and last common step (else short tracks
+   in the middle of the history are never matched and come out twice). ``'scene_strict'``: no
+   fall-back. ``'overlap'``: always the first and last common step.
+4. ``offline.stitch``: further rounds attach to a matched pair a vehicle (or roadside) track that
+   is disjoint in time from the pair's vehicle (roadside) tracks and compatible with its other
+   side -- a source tracker's id switch (:func:`_groups`).
+5. Each fused track is Kalman-filtered over the history (constant velocity,
+   :func:`kalman_fuse_pairs`): at every step the vehicle and the roadside measurement, where
+   present, are both applied with their own R, so a gap in one view is filled by the other. Rows
+   are written at every step where either view saw the object.
+6. Unmatched tracks of both views are kept unchanged (roadside headings un-flipped).
 
 Output rows (a :class:`ViewTracks` in the cooperative-view layout):
 - ``track_id``: the vehicle-side id for matched and vehicle-only tracks; roadside-only tracks get
   ``offline.roadside_id_prefix + id`` (prefix repeated until no vehicle id collides);
 - ``from_side``: 'fused' (matched), 'veh' (vehicle-only, and all future rows), 'inf';
-- ``car_side_id`` / ``road_side_id``: the source track ids ('' for a side that did not contribute);
+- ``car_side_id`` / ``road_side_id``: the source track id that contributed to that row ('' where
+  a side did not);
 - ``obj_type``, ``sub_type``, ``tag``: from the vehicle side ('OTHERS' for roadside-only tracks);
 - fused rows: x, y, v_x, v_y from the filter; z, size, heading from the vehicle where it saw the
   object at that step, else from the roadside (its heading aligned mod pi with the nearest

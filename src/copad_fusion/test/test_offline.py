@@ -1,6 +1,5 @@
 """Offline scene fusion (the paper's early fusion) on small hand-made scenes with known answers."""
 import numpy as np
-import pytest
 
 from copad_dataset.scene import Scene
 from copad_fusion import kalman as kf
