@@ -13,9 +13,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -26,7 +24,7 @@ from copad_msgs.msg import LaneMap, TrackArray
 from copad_msgs_py import convert
 from copad_msgs_py.arrays import NO_TRACK, TrackArrays
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
-from copad_msgs_py.spin import spin_resilient
+from copad_msgs_py.spin import run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
 
@@ -276,18 +274,7 @@ class FusionNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = FusionNode()
-        spin_resilient(node, node.count_callback_error)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    run_node(FusionNode, args)
 
 
 if __name__ == '__main__':

@@ -11,11 +11,14 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from copad_dataset.scene import OBJECT_TYPES, SUB_TYPES, ViewTracks
+from copad_dataset.scene import ViewTracks
 
-# copad_msgs/Track SOURCE_* and TAG_* constants.
-SOURCE_UNKNOWN, SOURCE_VEHICLE, SOURCE_ROADSIDE, SOURCE_FUSED, SOURCE_GROUND_TRUTH = 0, 1, 2, 3, 4
-TAG_OTHERS, TAG_AV, TAG_TARGET_AGENT, TAG_AGENT = 0, 1, 2, 3
+from copad_msgs_py import codes
+# copad_msgs/Track SOURCE_* and TAG_* constants (defined once, in copad_msgs_py.codes).
+from copad_msgs_py.codes import (SOURCE_FUSED, SOURCE_GROUND_TRUTH, SOURCE_ROADSIDE,  # noqa: F401
+                                 SOURCE_UNKNOWN, SOURCE_VEHICLE, TAG_AGENT, TAG_AV, TAG_OTHERS,
+                                 TAG_TARGET_AGENT)
+
 TYPE_UNKNOWN, TYPE_VEHICLE, TYPE_BICYCLE, TYPE_PEDESTRIAN, TYPE_UNKNOWN_UNMOVABLE = range(5)
 
 
@@ -81,64 +84,23 @@ class TrackBatch:
 
 
 # --------------------------------------------------------------------------- string <-> code
-_TYPE_CODE = {name: i for i, name in enumerate(OBJECT_TYPES)}
-_SUB_CODE = {name: i for i, name in enumerate(SUB_TYPES)}
-
-
+# One mapping for the whole suite (copad_msgs_py.codes); the fusion is lenient: unknown strings
+# become UNKNOWN / OTHERS rather than errors (the reader has already rejected bad files).
 def encode_types(names) -> np.ndarray:
-    """OBJECT_TYPES strings -> uint8 codes (unknown strings -> TYPE_UNKNOWN)."""
-    names = np.asarray(names)
-    uniq, inv = np.unique(names, return_inverse=True)
-    codes = np.array([_TYPE_CODE.get(str(u).upper(), 0) for u in uniq], dtype=np.uint8)
-    return codes[inv].reshape(names.shape)
+    return codes.type_codes(names, strict=False)
 
 
 def encode_sub_types(names) -> np.ndarray:
-    names = np.asarray(names)
-    uniq, inv = np.unique(names, return_inverse=True)
-    codes = np.array([_SUB_CODE.get(str(u).upper(), 0) for u in uniq], dtype=np.uint8)
-    return codes[inv].reshape(names.shape)
-
-
-def decode_types(codes) -> np.ndarray:
-    codes = np.asarray(codes, dtype=np.int64)
-    table = np.array(OBJECT_TYPES, dtype='<U24')
-    return table[np.where(codes < len(table), codes, 0)]
-
-
-def decode_sub_types(codes) -> np.ndarray:
-    codes = np.asarray(codes, dtype=np.int64)
-    table = np.array(SUB_TYPES, dtype='<U24')
-    return table[np.where(codes < len(table), codes, 0)]
+    return codes.sub_type_codes(names, strict=False)
 
 
 def encode_tags(tags) -> tuple[np.ndarray, np.ndarray]:
-    """Dataset tag strings -> (TAG_* codes, agent_index)."""
-    tags = np.asarray(tags)
-    uniq, inv = np.unique(tags, return_inverse=True)
-    code = np.zeros(len(uniq), np.uint8)
-    index = np.zeros(len(uniq), np.uint8)
-    for i, t in enumerate(uniq):
-        t = str(t).upper()
-        if t == 'AV':
-            code[i] = TAG_AV
-        elif t == 'TARGET_AGENT':
-            code[i] = TAG_TARGET_AGENT
-        elif t.startswith('AGENT_') and t[6:].isdigit():
-            code[i], index[i] = TAG_AGENT, int(t[6:])
-    return code[inv].reshape(tags.shape), index[inv].reshape(tags.shape)
+    return codes.tag_codes(tags, strict=False)
 
 
-def decode_tags(codes, agent_index=None) -> np.ndarray:
-    codes = np.asarray(codes, dtype=np.int64)
-    out = np.full(codes.shape, 'OTHERS', dtype='<U24')
-    out[codes == TAG_AV] = 'AV'
-    out[codes == TAG_TARGET_AGENT] = 'TARGET_AGENT'
-    agent = codes == TAG_AGENT
-    if agent.any():
-        idx = np.zeros(codes.shape, np.int64) if agent_index is None else np.asarray(agent_index)
-        out[agent] = np.char.add('AGENT_', idx[agent].astype(str))
-    return out
+decode_types = codes.type_names
+decode_sub_types = codes.sub_type_names
+decode_tags = codes.tag_names
 
 
 def numeric_ids(ids: np.ndarray) -> np.ndarray:

@@ -25,12 +25,18 @@ COLORS = ('\033[36m', '\033[35m', '\033[33m', '\033[32m', '\033[34m', '\033[31m'
 RESET = '\033[0m'
 
 
-def _child_setup() -> None:
-    os.setpgid(0, 0)
+def set_parent_death_signal() -> None:
+    """(In a child, between fork and exec.) SIGTERM this process when its parent dies, even by
+    SIGKILL (Linux ``prctl(PR_SET_PDEATHSIG)``)."""
     try:
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except OSError:
         pass
+
+
+def _child_setup() -> None:
+    os.setpgid(0, 0)                  # own process group: signals reach its whole tree
+    set_parent_death_signal()
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""``spin_resilient``: the nodes' main loop. An exception escaping a callback (or rclpy failing
+"""``run_node`` / ``spin_resilient``: the nodes' main loop. An exception escaping a callback (or rclpy failing
 to deserialise a malformed message on take) is logged, counted and the node keeps spinning;
 SIGINT/SIGTERM end the loop cleanly."""
 from __future__ import annotations
@@ -24,3 +24,22 @@ def spin_resilient(node, on_error=None) -> None:
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
+
+
+def run_node(node_factory, args=None) -> None:
+    """``main()`` of a CoPAD node: init, build, spin resiliently, shut down cleanly on
+    SIGINT/SIGTERM (the node's optional ``close()`` is called before it is destroyed)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_factory()
+        spin_resilient(node, getattr(node, 'count_callback_error', None))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if hasattr(node, 'close'):
+                node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()

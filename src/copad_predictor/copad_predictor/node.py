@@ -17,9 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
@@ -28,7 +26,7 @@ from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArr
 from copad_msgs_py import convert
 from copad_msgs_py.cdr import encode_prediction_array
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
-from copad_msgs_py.spin import spin_resilient
+from copad_msgs_py.spin import run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
 from copad_predictor.inference import Forecaster
@@ -291,19 +289,7 @@ class PredictorNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PredictorNode()
-        spin_resilient(node, node.count_callback_error)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    run_node(PredictorNode, args)
 
 
 if __name__ == '__main__':

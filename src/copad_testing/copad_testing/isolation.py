@@ -11,7 +11,6 @@
 """
 from __future__ import annotations
 
-import ctypes
 import fcntl
 import os
 import signal
@@ -21,9 +20,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from copad_launch.supervisor import set_parent_death_signal
+
 #: Domain ids used for leases. 0 (the default domain of a user's live system) is never used.
 DOMAIN_RANGE = range(1, 101)
-_PR_SET_PDEATHSIG = 1
 
 
 class DomainLease:
@@ -73,14 +73,6 @@ def isolated_env(domain_id: int, log_dir: str | os.PathLike, base: dict | None =
     return env
 
 
-def _child_setup() -> None:  # runs in the child between fork and exec
-    # Die with the parent even if it is killed with SIGKILL (Linux prctl PR_SET_PDEATHSIG).
-    try:
-        ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
-
-
 @dataclass
 class ManagedProcess:
     """A child started by :class:`ProcessGroup`."""
@@ -123,7 +115,7 @@ class ProcessGroup:
         child_env = dict(env if env is not None else (self.env or os.environ))
         popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                  env=child_env, cwd=cwd, start_new_session=True,
-                                 preexec_fn=_child_setup)
+                                 preexec_fn=set_parent_death_signal)
         log.close()
         proc = ManagedProcess(name=name, popen=popen, log_path=log_path, argv=list(argv))
         self.processes.append(proc)
