@@ -528,6 +528,29 @@ class NodeBench:
         out['rate_limited'] = after['rate_limited'] - before['rate_limited']
         return out
 
+    def set_predictor_param(self, name: str, value: bool) -> None:
+        """Set a (writable) boolean parameter of the running predictor node."""
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        node = self.probe.ros.node
+        client = node.create_client(SetParameters, '/copad_predictor/set_parameters')
+        try:
+            if not client.wait_for_service(timeout_sec=10.0):
+                raise RuntimeError('no /copad_predictor/set_parameters service')
+            req = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+                type=ParameterType.PARAMETER_BOOL, bool_value=bool(value)))])
+            fut = client.call_async(req)
+            deadline = time.monotonic() + 10.0
+            while not fut.done():
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f'setting {name} timed out')
+                time.sleep(0.02)
+            result = fut.result().results[0]
+            if not result.successful:
+                raise RuntimeError(f'setting {name} refused: {result.reason}')
+        finally:
+            node.destroy_client(client)
+
     def close(self) -> None:
         try:
             if self.probe is not None:
@@ -543,7 +566,8 @@ class NodeBench:
 def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
         soak_minutes: float | None = None, data_dir: Path | str | None = None,
         agents=AGENTS, rates=RATES, scenes: int = 4, checkpoint: str = '',
-        seed: int = 0, predictor_params: dict | None = None) -> dict:
+        seed: int = 0, predictor_params: dict | None = None,
+        markers_baseline: bool = True) -> dict:
     """The whole node benchmark; returns the result dict (see module doc)."""
     out = Path(out)
     data_dir = Path(data_dir) if data_dir else out / 'data'
@@ -569,6 +593,20 @@ def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
             res['latency_1x'][str(n)] = r
             log(f'  p50 {r["latency"]["p50_ms"]:.1f} ms, p99 {r["latency"]["p99_ms"]:.1f} ms, '
                 f'{r["agents_per_prediction_mean"]:.0f} agents/prediction, skipped {r["skipped"]}')
+        if str(RATE_BAG_AGENTS) in res['latency_1x'] and markers_baseline:
+            # Baseline in the same run: the same replay without RViz markers (the predictor
+            # builds them on its inference thread; publish_markers is a writable parameter).
+            log(f'{RATE_BAG_AGENTS} agents at 1x, publish_markers:=false (baseline) ...')
+            bench.set_predictor_param('publish_markers', False)
+            try:
+                r = bench.replay(bags[RATE_BAG_AGENTS], 1.0, duration,
+                                 f'{RATE_BAG_AGENTS}_1x_nomarkers')
+            finally:
+                bench.set_predictor_param('publish_markers', True)
+            res['no_markers_1x'] = {str(RATE_BAG_AGENTS): r}
+            base = res['latency_1x'][str(RATE_BAG_AGENTS)]['latency']
+            res['markers_ratio_p99'] = base['p99_ms'] / r['latency']['p99_ms']
+            log(f'  p50 {r["latency"]["p50_ms"]:.1f} ms, p99 {r["latency"]["p99_ms"]:.1f} ms')
         res['rates'] = {}
         for rate in rates:
             if rate == 1.0 and str(RATE_BAG_AGENTS) in res['latency_1x']:
@@ -625,6 +663,12 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
                     f'{r["skipped"]} / {r["predictions"]} / {r["vehicle_frames"]}',
                     f'{_f(r["agents_per_prediction_mean"], ".0f")} agents per prediction '
                     f'(max {r["agents_per_prediction_max"]})'))
+    for n, r in res.get('no_markers_1x', {}).items():
+        out.append((f'{n} agents 1x, no markers: latency p50 / p99',
+                    f'{_f(r["latency"]["p50_ms"])} / {_f(r["latency"]["p99_ms"])} ms',
+                    f'baseline (publish_markers:=false); p99 with / without '
+                    f'{_f(res.get("markers_ratio_p99"), ".2f")}x; predictor CPU '
+                    f'{_f(100 * r["cpu_share"]["predictor"], ".0f")} %, skipped {r["skipped"]}'))
     for rate, r in res.get('rates', {}).items():
         out.append((f'{RATE_BAG_AGENTS} agents {rate}x: skipped / rate-limited',
                     f'{r["skipped"]} / {r["rate_limited"]}',
@@ -677,6 +721,8 @@ def main(argv=None) -> int:
     ap.add_argument('--scenes', type=int, default=4, help='dense val scenes to synthesize')
     ap.add_argument('--checkpoint', default='',
                     help="predictor checkpoint ('' = the shipped one, 'none' = constant velocity)")
+    ap.add_argument('--no-markers-baseline', action='store_true',
+                    help='skip the 64-agent replay with publish_markers:=false')
     ap.add_argument('-p', '--predictor-param', action='append', default=[], metavar='NAME:=VALUE',
                     help='extra copad-predictor-node parameter (repeatable), e.g. '
                          'publish_markers:=false')
@@ -689,7 +735,7 @@ def main(argv=None) -> int:
         params[k] = v
     res = run(a.out, quick=a.quick, soak_minutes=a.soak_minutes, data_dir=a.data_dir,
               agents=a.agents, rates=a.rates, scenes=a.scenes, checkpoint=a.checkpoint,
-              predictor_params=params)
+              predictor_params=params, markers_baseline=not a.no_markers_baseline)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / 'bench_nodes.json').write_text(json.dumps(res, indent=1, default=str))
     md = markdown('End-to-end nodes', rows(res))
