@@ -154,6 +154,7 @@ def section_model(a) -> tuple[dict, list]:
         for r in fw['results']:
             rows.append((f'forward p50 / p99, {r["agents"]} agents ({name} config)',
                          f'{_f(r["p50_ms"], ".1f")} / {_f(r["p99_ms"], ".1f")} ms',
+                         f'CPU p50 {_f(r.get("cpu_p50_ms"), ".1f")} ms, '
                          f'peak RSS +{_f(r["peak_rss_delta_mb"], ".0f")} MB, '
                          f'{r["lane_vectors"]} lane vectors, {fw["threads"]} threads, '
                          f'{fw["parameters"]} parameters'))
@@ -199,7 +200,9 @@ def markdown(results: dict, meta: dict) -> str:
     for name, r in results.items():
         title = TITLES[name]
         if r['ok']:
-            out.append(bench_nodes.markdown(f'{title} ({r["seconds"]:.0f} s)', r['rows']))
+            out.append(bench_nodes.markdown(f'{title} ({r["seconds"]:.0f} s, load average '
+                                            f'{r["load_average_1min_start"]:.2f} at start)',
+                                            r['rows']))
         else:
             out.append(bench_nodes.markdown(f'{title}: FAILED', [('error', r['error'].replace(
                 '|', '/').replace('\n', ' '), '')]))
@@ -234,17 +237,18 @@ def main(argv=None) -> int:
     for name in a.only or SECTIONS:
         print(f'== {TITLES[name]} ...', flush=True)
         t0 = time.monotonic()
+        load0 = os.getloadavg()[0]
         try:
             data, rows = RUNNERS[name](a)
             results[name] = {'ok': True, 'seconds': time.monotonic() - t0, 'rows': rows,
-                             'data': data}
+                             'load_average_1min_start': load0, 'data': data}
             print(bench_nodes.markdown(TITLES[name], rows), flush=True)
         except BaseException as e:  # noqa: BLE001 - report, go on with the next section
             if isinstance(e, KeyboardInterrupt):
                 raise
             tb = traceback.format_exc()
             results[name] = {'ok': False, 'seconds': time.monotonic() - t0,
-                             'error': f'{type(e).__name__}: {e}', 'traceback': tb}
+                             'load_average_1min_start': load0, 'error': f'{type(e).__name__}: {e}', 'traceback': tb}
             failed.append(name)
             print(f'== {TITLES[name]}: FAILED\n{tb}', file=sys.stderr, flush=True)
         # Written after every section: a later crash keeps what was measured.

@@ -620,7 +620,7 @@ def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
                 f'p99 {r["latency"]["p99_ms"]:.1f} ms')
         ok = [float(k) for k, r in res['rates'].items()
               if r['skipped'] == 0 and r['rate_limited'] == 0]
-        res['max_rate_no_skips'] = max(ok) if ok else 0.0
+        res['max_rate_no_skips'] = max(ok) if ok else None     # None: frames lost at every rate
         if soak_minutes > 0:
             log(f'soak: {soak_minutes:g} min looped replay of the {RATE_BAG_AGENTS}-agent bag ...')
             res['soak'] = bench.soak(bags[RATE_BAG_AGENTS], soak_minutes)
@@ -675,7 +675,10 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
                     f'p99 {_f(r["latency"]["p99_ms"])} ms, {r["predictions"]} predictions of '
                     f'{r["vehicle_frames"]} frames'))
     if 'max_rate_no_skips' in res:
-        out.append(('highest replay rate with no skipped frame', f'{res["max_rate_no_skips"]:g}x',
+        best = res['max_rate_no_skips']
+        out.append(('highest replay rate with no skipped frame',
+                    f'{best:g}x' if best is not None else
+                    f'none of {", ".join(res.get("rates", {}))}x',
                     f'{RATE_BAG_AGENTS} agents; skipped == 0 and rate_limited == 0'))
     soak = res.get('soak')
     if soak:

@@ -7,7 +7,7 @@
    roadside), once vehicle-only (the roadside topic remapped away).
 2. Scores the recorded predictions against the bag's ground truth (minADE / minFDE / MR at K=6):
    CoPAD vs constant velocity (replayed offline over the same recorded fused stream),
-   cooperative vs vehicle-only.
+   cooperative vs vehicle-only; and the recorded fused streams themselves (completeness, RMSE).
 3. Prints the table and the end-to-end latency (vehicle stamp received -> prediction received,
    p50/p99), and writes build/demo/{results.json,results.md,demo.png}.
 Exits non-zero when a step did not produce what it should; it never reports work it did not do.
@@ -156,6 +156,7 @@ def main(argv=None) -> int:
     ap.add_argument('--checkpoint', help='predictor checkpoint (default: the shipped one)')
     args = ap.parse_args(argv)
 
+    from copad_bag.fusion_score import score_recorded_fusion
     from copad_predictor.inference import Forecaster
     from copad_predictor.live import replay
     from copad_predictor.stream_eval import evaluate
@@ -189,19 +190,25 @@ def main(argv=None) -> int:
         res_model = evaluate(pa, fused, gt)
         res_cv = evaluate(replay(fused, Forecaster('none')), fused, gt)
         lat = latency_ms(preds, vehicle)
+        fusion_quality = score_recorded_fusion(bag, fused)
         results['runs'][name] = {'model': model, 'predictions': len(pa), 'fused_frames': len(fused),
                                  'model_metrics': res_model, 'cv_metrics': res_cv,
-                                 'latency': lat}
-        rows.append((name, model, res_model, res_cv))
+                                 'latency': lat, 'fusion_quality': fusion_quality}
+        rows.append((name, model, res_model, res_cv, fusion_quality))
         if name == 'cooperative':
             plot(out / 'demo.png', preds, fused, gt, maps)
 
     md = ['| fusion | predictor | target minADE | minFDE | MR | n | all-agents minADE | minFDE '
           '| MR | n |', '|---|---|---|---|---|---|---|---|---|---|']
-    for name, model, rm, rc in rows:
+    for name, model, rm, rc, _ in rows:
         md.append(f'| {name} | {model} (node, recorded) | {fmt(rm["target"])} | {fmt(rm["all"])} |')
         md.append(f'| {name} | constant velocity (replayed offline) | {fmt(rc["target"])} | '
                   f'{fmt(rc["all"])} |')
+    md += ['', '| fused stream (node output) | completeness | position RMSE [m] | ID switches | '
+           'false tracks | wrong merges |', '|---|---|---|---|---|---|']
+    for name, *_, q in rows:
+        md.append(f'| {name} | {q["completeness"]:.3f} | {q["rmse"]:.3f} | {q["id_switches"]} | '
+                  f'{q["false_tracks"]} | {q["wrong_merges"]} |')
     lat = results['runs']['cooperative']['latency']
     md.append('')
     md.append(f'End-to-end latency (vehicle frame received -> prediction received, cooperative '

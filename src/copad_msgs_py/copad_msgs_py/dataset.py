@@ -148,3 +148,27 @@ def lights_by_timestamp(lights, *, unknown_remaining: float = -1.0) -> list[dict
                         color=np.asarray(lights.color)[idx].reshape(-1, 3),
                         remain=remain[idx]))
     return out
+
+
+def track_arrays_to_view(frames: list[TrackArrays]):
+    """The inverse of :func:`view_to_track_arrays`: frames -> one ``ViewTracks`` (rows sorted by
+    (timestamp, id)); ids as decimal strings, provenance in ``car_side_id`` / ``road_side_id``
+    ('' where NO_TRACK). Used to score recorded streams with the dataset tools."""
+    from copad_dataset.scene import ViewTracks
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        return ViewTracks()
+    cat = {name: np.concatenate([getattr(f, name) for f in frames]) for name in TrackArrays.PER_TRACK}
+    stamps = np.concatenate([np.full(len(f), ns_to_seconds(f.stamp_ns)) for f in frames])
+
+    def ids(a):
+        s = a.astype(str)
+        return np.where(a == NO_TRACK, '', s)
+    view = ViewTracks(
+        timestamp=stamps, track_id=cat['id'].astype(str),
+        obj_type=codes.type_names(cat['type']), sub_type=codes.sub_type_names(cat['sub_type']),
+        tag=codes.tag_names(cat['tag'], cat['agent_index']), position=cat['position'],
+        size=cat['size'], heading=cat['heading'], velocity=cat['velocity'][:, :2].copy(),
+        vic_tag=np.full(len(stamps), '', '<U24'), from_side=np.full(len(stamps), '', '<U8'),
+        car_side_id=ids(cat['vehicle_track_id']), road_side_id=ids(cat['roadside_track_id']))
+    return view.sorted()

@@ -158,3 +158,20 @@ def test_prediction_with_ragged_modes_is_rejected():
     msg.agents[0].modes[1].positions = msg.agents[0].modes[1].positions[:3]
     with pytest.raises(MessageConversionError, match=r'agents\[0\]\.modes\[1\]\.positions: 3 points'):
         convert.prediction_array_to_arrays(msg)
+
+
+def test_track_arrays_to_view_inverts_view_to_track_arrays():
+    from copad_dataset.scene import ViewTracks
+    from copad_msgs_py.dataset import track_arrays_to_view, view_to_track_arrays
+    view = ViewTracks(
+        timestamp=np.array([10.0, 10.0, 10.1]), track_id=np.array(['5', '7', '5']),
+        obj_type=np.array(['VEHICLE', 'PEDESTRIAN', 'VEHICLE']),
+        sub_type=np.array(['CAR', 'PEDESTRIAN', 'CAR']), tag=np.array(['AV', 'AGENT_3', 'AV']),
+        position=np.array([[419000.1, 4730000.2, 1.0], [419001.0, 4730001.0, 0.5],
+                           [419001.1, 4730000.2, 1.0]]),
+        size=np.ones((3, 3)), heading=np.array([0.1, 0.2, 0.3]), velocity=np.ones((3, 2)))
+    back = track_arrays_to_view(view_to_track_arrays(view, codes.SOURCE_VEHICLE))
+    np.testing.assert_array_equal(back.position, view.position)
+    assert back.track_id.tolist() == ['5', '7', '5'] and back.tag.tolist() == ['AV', 'AGENT_3', 'AV']
+    assert back.obj_type.tolist() == view.obj_type.tolist()
+    assert back.car_side_id.tolist() == ['5', '7', '5'] and back.road_side_id.tolist() == ['', '', '']
