@@ -10,6 +10,7 @@ Parameters: every field of :class:`copad_fusion.config.FusionConfig` under its d
 """
 from __future__ import annotations
 
+import collections
 import time
 
 import numpy as np
@@ -72,7 +73,7 @@ class FusionNode(Node):
         self.frame_id = p('frame_id', 'map', ParameterDescriptor(
             description='world frame expected on input and used on output')).value
         self.max_rate_hz = p('max_vehicle_rate_hz', 50.0, ParameterDescriptor(
-            description='vehicle frames arriving faster than this are dropped (flood guard)')).value
+            description='flood guard: vehicle frames beyond this many per second are dropped')).value
         self.max_future_s = p('max_future_stamp_s', 5.0, ParameterDescriptor(
             description='a frame this far ahead of the stream is dropped unless the next one '
                         'confirms the jump [s]', read_only=True)).value
@@ -90,7 +91,7 @@ class FusionNode(Node):
         self.latency = LatencyStats()
         self.matched_fraction = float('nan')
         self.last_frame: FusedFrame | None = None
-        self._last_vehicle_wall = 0.0
+        self._accepted: collections.deque = collections.deque()   # vehicle frames accepted in the last 1 s
         self._stamp_guard = {s: StampGuard(self.max_future_s) for s in ('vehicle', 'roadside')}
 
         self.pub = self.create_publisher(TrackArray, 'v2x/fused/tracks', TRACKS_QOS)
@@ -180,14 +181,18 @@ class FusionNode(Node):
     def _on_vehicle(self, msg: TrackArray) -> None:
         received = time.monotonic_ns()
         now = time.monotonic()
-        if self.max_rate_hz > 0 and now - self._last_vehicle_wall < 1.0 / self.max_rate_hz:
+        # Flood guard on the average rate over the last second (arrival jitter of a legitimate
+        # stream must not drop frames; a flood is cut to max_vehicle_rate_hz).
+        while self._accepted and now - self._accepted[0] > 1.0:
+            self._accepted.popleft()
+        if self.max_rate_hz > 0 and len(self._accepted) >= self.max_rate_hz:
             self.counts['rate_limited'] += 1
             self.reasons['rate_limited'] = self.reasons.get('rate_limited', 0) + 1
             return
         a = self._convert(msg, 'vehicle')
         if a is None:
             return
-        self._last_vehicle_wall = now
+        self._accepted.append(now)
         for frame in self._admit(a, 'vehicle'):
             self._vehicle_frame(frame, received)
 

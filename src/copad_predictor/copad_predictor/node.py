@@ -75,7 +75,7 @@ class PredictorNode(Node):
         self.rate_hz = p('predict_rate_hz', 0.0, _desc('0 = every frame', frange=(0.0, 100.0))).value
         self.markers = p('publish_markers', True, _desc('publish RViz markers')).value
         self.marker_rate_hz = p('marker_rate_hz', 2.0, _desc('markers published at most this often '
-                                                             '(visualisation only)',
+                                                             '(visualisation only)', read_only=True,
                                                              frange=(0.1, 100.0))).value
         self.line_width = p('marker_line_width', 0.3, _desc('marker line width [m]',
                                                             frange=(0.01, 5.0))).value
@@ -106,7 +106,7 @@ class PredictorNode(Node):
         self._cond = threading.Condition(self._lock)
         self._pending = None            # (stamp_ns, receive_monotonic_ns, ids) of the newest frame
         self._last_predict = 0.0
-        self._last_markers = 0.0
+        self._latest_for_markers = None
         self._closing = False
 
         self.pub = self.create_publisher(PredictionArray, 'v2x/predictions', PREDICTIONS_QOS)
@@ -116,6 +116,9 @@ class PredictorNode(Node):
         self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS)
         self.create_subscription(TrafficLightArray, 'v2x/traffic_lights', self._on_lights, 10)
         self.create_timer(period, self._publish_diagnostics)
+        # Markers are built from Python objects (slow at 100+ agents): a timer in the executor
+        # thread draws the newest prediction at marker_rate_hz, so inference never waits on them.
+        self.create_timer(1.0 / self.marker_rate_hz, self._publish_markers)
         self._worker = threading.Thread(target=self._work, name='copad-inference', daemon=True)
         self._worker.start()
         self.get_logger().info(f'model: {self.forecaster.name}'
@@ -178,8 +181,11 @@ class PredictorNode(Node):
 
     def _on_map(self, msg: LaneMap) -> None:
         try:
-            self.lanes = convert.lane_map_to_lanes(msg)
-            self.get_logger().info(f'map {msg.map_id!r}: {len(self.lanes)} lanes')
+            from copad_dataset.scene import HDMap
+            lanes = convert.lane_map_to_lanes(msg)
+            # An HDMap object: the model's lane vectors are computed once per map, not per frame.
+            self.lanes = HDMap(map_id=msg.map_id, lanes={lane.lane_id: lane for lane in lanes})
+            self.get_logger().info(f'map {msg.map_id!r}: {len(lanes)} lanes')
         except Exception as exc:  # noqa: BLE001
             self.counts['bad_map'] += 1
             self._problem(f'ignored map message (kept the previous map): {exc}')
@@ -195,7 +201,7 @@ class PredictorNode(Node):
     def _load_map_file(self, path: str) -> None:
         from copad_dataset.reader import read_hdmap
         try:
-            self.lanes = list(read_hdmap(Path(path)).lanes.values())
+            self.lanes = read_hdmap(Path(path))
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f'map_file {path}: {exc}; waiting for /v2x/map instead')
 
@@ -233,12 +239,15 @@ class PredictorNode(Node):
         self.latency.add((time.monotonic_ns() - received) / 1e9)
         self.rate.tick()
         self.counts['predicted'] += 1
-        now = time.monotonic()
-        if self.markers and now - self._last_markers >= 1.0 / self.marker_rate_hz:
-            self._last_markers = now
+        if self.markers:
+            self._latest_for_markers = arrays     # drawn by the marker timer, off this thread
+
+    def _publish_markers(self) -> None:
+        arrays, self._latest_for_markers = self._latest_for_markers, None
+        if arrays is not None and self.markers:
             self.marker_pub.publish(self._markers(arrays))
 
-    def _markers(self, p: PredictionArrays) -> MarkerArray:
+    def _markers(self, p) -> MarkerArray:
         out = MarkerArray()
         clear = Marker(action=Marker.DELETEALL)      # stale markers of the previous frame go
         clear.header.frame_id = p.frame_id
@@ -272,7 +281,7 @@ class PredictorNode(Node):
             message = message if message != 'ok' else 'no map yet'
         values = dict(model=self.forecaster.name, rate_hz=self.rate.rate(), agents=agents,
                       latency_p50_ms=lat['p50_ms'], latency_p99_ms=lat['p99_ms'],
-                      map_lanes=len(self.lanes) if self.lanes is not None else 0,
+                      map_lanes=len(self.lanes.lanes) if self.lanes is not None else 0,
                       last_problem=self.last_problem, **self.counts)
         self.diag.publish([self.diag.status('copad_predictor: prediction', level, message, values,
                                             hardware_id='copad_predictor')])
