@@ -100,7 +100,8 @@ def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
                      (tracks(33, [1], source=1, frame_id='odom'), veh),
                      (tracks(33 + 10**4, [1], source=1), veh),
                      (tracks(34, np.arange(10_000), source=2), road),
-                     (tracks(34, [900], source=2, dx=5000.0), road)):
+                     (tracks(35, [501, 502], source=2), road),
+                     (tracks(36, [501, 502], source=2, dx=300.0), road)):   # roadside teleport
         pub.publish(msg)
         time.sleep(0.05)
     for i in range(300):                       # ~1 kHz flood on the vehicle topic
@@ -118,5 +119,19 @@ def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
     assert int(values['dropped_messages']) >= 2          # wrong frame id, future stamp
     assert int(values['dropped_tracks']) >= 2            # NaN, negative size, duplicates, cap
     assert int(values['rate_limited']) > 0
+    assert int(values['reason.truncated']) >= 10_000 - 512       # bounded work: capped, reported
+    assert int(values['reason.nonfinite_position']) >= 1
+    assert int(values['reason.duplicate_id']) >= 1
+    assert int(values['reason.bad_size']) >= 1                   # repaired, not dropped
+    assert int(values.get('reason.teleport', 0)) + int(values.get('reason.overspeed', 0)) >= 2  # untrusted
+
+    # stamps going backwards (a bag loop) reset the state; fused output goes on
+    out.clear()
+    for k in range(3):
+        veh.publish(tracks(k, [1, 2, 3], source=1))
+        time.sleep(0.1)
+    out.wait_for(1, timeout=10, predicate=lambda m: stamp_of(m) == T0 + 2 * STEP)
+    time.sleep(0.5)
+    assert int(diag_values(fusion['diag'])['resets']) >= 1
     assert fusion['iso'].processes.stop(node) == 0
     assert not pid_exists(node.pid)
