@@ -67,6 +67,10 @@ class CoPADConfig:
     mixer_token_ratio: int = 2       # token-mixing MLP expansion
     mixer_channel_ratio: int = 2     # channel-mixing MLP expansion
     ic_shared_encoder: bool = False  # ia/ic: one encoder for both views (False = one per view)
+    #: Anchors / trajectory as offsets from each agent's constant-velocity future (our choice;
+    #: model/kinematic_prior.py). False = offsets from the last observed position (zero prior).
+    kinematic_prior: bool = True
+    prior_fit_steps: int = 10        # history steps of the prior's velocity fit
 
     # ------------------------------------------------------------------ loss
     cls_target: str = 'soft'         # 'soft' (HiVT softmax(-L2/valid_steps)) | 'hard' (CE best mode)

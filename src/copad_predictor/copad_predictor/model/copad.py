@@ -16,6 +16,7 @@ from ..config import CoPADConfig
 from ..data.batch import Batch
 from .decoder import AnchorOrientedDecoder
 from .global_interaction import GlobalInteraction
+from .kinematic_prior import agent_frame_velocity, constant_velocity_future
 from .layers import init_weights
 from .local_encoder import LocalEncoder
 from .mode_attention import ModeAttention, ModeExpansion
@@ -58,7 +59,13 @@ class CoPAD(nn.Module):
         m = self.mode_expansion(h)                                              # (B, N, K, d)
         if self.mode_attention is not None:
             m = self.mode_attention(m)
-        return self.decoder(m)
+        base = None
+        if self.cfg.kinematic_prior:
+            cos, sin = torch.cos(batch.frame_heading), torch.sin(batch.frame_heading)
+            vel = agent_frame_velocity(batch.agent_pos, batch.agent_valid, cos, sin,
+                                       self.cfg.prior_fit_steps)                # (B, N, 2)
+            base = constant_velocity_future(vel, self.cfg.future_steps)         # (B, N, F, 2)
+        return self.decoder(m, base)
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -3,8 +3,11 @@
 1. Anchors: an MLP predicts, for every mode, ``num_anchors`` positions at the anchor steps
    (2 anchors: midpoint step 25 and endpoint step 50), in the agent's frame relative to its last
    observed position. They are supervised by the ground truth (Huber, ``loss.py``).
+   With ``kinematic_prior`` the anchor head predicts offsets from the agent's constant-velocity
+   future at the anchor steps (``kinematic_prior.py``), so an untrained decoder starts from CV.
 2. Prior: the anchors (and the origin at step 0) are joined piecewise linearly into a rough
-   50-step trajectory (held constant after the last anchor; all zeros with 0 anchors).
+   50-step trajectory (held constant after the last anchor; with 0 anchors: the kinematic
+   prior itself, or zeros without it).
 3. MLP-Mixer: the future is cut into P = future_steps / decoder_patch tokens; token p starts as
    a projection of the mode embedding + a learned patch embedding + an embedding of the prior's
    positions in patch p and of all anchors. Mixer blocks alternate token mixing (across the P
@@ -73,6 +76,7 @@ class AnchorOrientedDecoder(nn.Module):
         super().__init__()
         d, f, a = cfg.hidden_dim, cfg.future_steps, cfg.num_anchors
         self.f, self.a, self.patch = f, a, cfg.decoder_patch
+        self.anchor_steps = tuple(cfg.anchor_steps)
         self.p = f // cfg.decoder_patch
         self.register_buffer('interp', interpolation_matrix(cfg.anchor_steps, f),
                              persistent=False)                               # (F, A)
@@ -87,18 +91,26 @@ class AnchorOrientedDecoder(nn.Module):
         self.head = nn.Linear(d, self.patch * 4)
         self.prob = mlp(d, d, 1)
 
-    def forward(self, m: torch.Tensor) -> dict[str, torch.Tensor]:
+    def forward(self, m: torch.Tensor, base: torch.Tensor | None = None
+                ) -> dict[str, torch.Tensor]:
+        """``base`` (B, N, F, 2): the kinematic prior the anchors are offsets from (agent frame),
+        or None (zero: offsets from the last observed position)."""
         b, n, k, d = m.shape
         tokens = self.token_in(m)[..., None, :] + self.patch_emb                 # (B,N,K,P,d)
+        if base is None:
+            base = m.new_zeros(b, n, self.f, 2)
+        base = base[:, :, None]                                                  # (B,N,1,F,2)
         if self.a:
-            anchors = self.anchor_head(m).view(b, n, k, self.a, 2)               # (B,N,K,A,2)
+            steps = torch.tensor(self.anchor_steps, device=m.device) - 1
+            anchors = self.anchor_head(m).view(b, n, k, self.a, 2) \
+                + base[:, :, :, steps]                                           # (B,N,K,A,2)
             prior = torch.einsum('fa,bnkac->bnkfc', self.interp, anchors)        # (B,N,K,F,2)
             prior_tok = prior.reshape(b, n, k, self.p, self.patch * 2)
             anc_tok = anchors.reshape(b, n, k, 1, self.a * 2).expand(-1, -1, -1, self.p, -1)
             tokens = tokens + self.prior_in(torch.cat((prior_tok, anc_tok), -1) * POSITION_SCALE)
         else:
             anchors = m.new_zeros(b, n, k, 0, 2)
-            prior = m.new_zeros(b, n, k, self.f, 2)
+            prior = base.expand(b, n, k, self.f, 2)
         for block in self.mixer:
             tokens = block(tokens)
         tokens = self.norm(tokens)
