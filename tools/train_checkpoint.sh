@@ -16,3 +16,4 @@ fi
   --seed 7 --threads 2 --epochs "${EPOCHS:-6}" --time-budget-min "$TRAIN_MIN" --max-val-scenes 50 \
   --cache-dir build/cache ${RESUME:+--resume}
 $PY tools/export_checkpoint.py "$RUN/last.pt" src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
+bash tools/eval_shipped.sh
