@@ -180,3 +180,16 @@ def test_build_inputs_and_predict_world_frame(tiny):
     with pytest.raises(ValueError, match='roadside'):
         build_inputs_from_histories(['x'], ['VEHICLE'], pos[:1], valid[:1], None, None, {},
                                     origin, tiny(fusion='ia'))
+
+
+def test_kf_target_found_when_the_fused_track_starts_on_roadside_only_rows(scene_factory, tiny):
+    """Fused provenance is per row: a track whose first rows came from the roadside alone (its
+    vehicle-side id '' there) must still get the vehicle-side future of its later vehicle id."""
+    s = scene_factory(6, seed=4)
+    v = s.vehicle
+    early = (v.track_id == '101') & (v.timestamp < s.timestamps()[10])
+    s.vehicle = v.take(~early)                       # the vehicle sees 101 only from step 10 on
+    kf = scene_to_sample(s, tiny(fusion='kf'))
+    ids = kf['meta']['agent_ids']
+    assert '101' in ids
+    assert kf['target_valid'][ids.index('101')].all()

@@ -142,10 +142,14 @@ def scene_to_sample(scene: Scene, cfg: CoPADConfig) -> dict:
             fused = fuse_scene(scene, _fusion_config(cfg))
             fused = fused.take(fused.timestamp <= t_last + 1e-3)
             g = fused.to_grid(hist_ts)
+            # Provenance is per row (the source that contributed at that step), so a fused track
+            # can start on roadside-only rows: take each track's latest non-empty source id.
             car, road = {}, {}
             for tid, c, r in zip(fused.track_id, fused.car_side_id, fused.road_side_id):
-                car.setdefault(str(tid), str(c))
-                road.setdefault(str(tid), str(r))
+                if str(c):
+                    car[str(tid)] = str(c)
+                if str(r):
+                    road[str(tid)] = str(r)
             veh_ids = [car.get(str(a), '') for a in g.track_id]
             road_ids = [road.get(str(a), '') for a in g.track_id]
         ids = [str(a) for a in g.track_id]
