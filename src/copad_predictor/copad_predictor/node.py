@@ -16,7 +16,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -25,7 +24,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArray
 from copad_msgs_py import convert
 from copad_msgs_py.cdr import encode_prediction_array
-from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
 from copad_msgs_py.spin import run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
