@@ -27,12 +27,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def find_sample_bag() -> Path:
-    for meta in sorted((ROOT / 'bags' / 'sample').glob('*/metadata.yaml')):
-        return meta.parent
-    raise SystemExit('demo: no sample bag under bags/sample (run `make sample-bag`)')
-
-
 def run_pipeline(bag: Path, out: Path, env: dict, *, vehicle_only: bool, rate: float,
                  checkpoint: str | None, timeout: float) -> Path:
     """copad-launch: fusion + predictor + player + recorder; returns the recorded bag."""
@@ -161,7 +155,11 @@ def main(argv=None) -> int:
     from copad_predictor.stream_eval import evaluate
     from copad_testing.isolation import DomainLease, isolated_env
 
-    bag = args.bag or find_sample_bag()
+    from copad_testing.nodes import sample_bag
+    try:
+        bag = args.bag or sample_bag()
+    except FileNotFoundError as exc:
+        raise SystemExit(f'demo: {exc} (run `make sample-bag`)') from exc
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     print(f'demo: playing {bag.relative_to(ROOT) if bag.is_relative_to(ROOT) else bag}')

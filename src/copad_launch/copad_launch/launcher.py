@@ -16,12 +16,11 @@ node died (and was not restarted). With ``--diagnostics`` (default) the launcher
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import sys
 from pathlib import Path
 
-from copad_launch.supervisor import ChildSpec, Supervisor
+from copad_launch.supervisor import ChildSpec, Supervisor, resolve_executable
 
 NODES = {
     'fusion': 'copad-fusion-node',
@@ -31,10 +30,7 @@ NODES = {
 
 def executable(name: str) -> str:
     """A console script of this environment (beside sys.executable), else from PATH."""
-    beside = Path(sys.executable).parent / name
-    if beside.exists():
-        return str(beside)
-    found = shutil.which(name)
+    found = shutil.which(resolve_executable(name))
     if not found:
         raise SystemExit(f'copad-launch: executable {name!r} not found (is the suite installed?)')
     return found

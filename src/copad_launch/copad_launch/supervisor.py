@@ -19,10 +19,20 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 _PR_SET_PDEATHSIG = 1
 COLORS = ('\033[36m', '\033[35m', '\033[33m', '\033[32m', '\033[34m', '\033[31m')
 RESET = '\033[0m'
+
+
+def resolve_executable(name: str) -> str:
+    """A bare command name -> the console script beside ``sys.executable`` when there is one
+    (the venv's ``bin/`` need not be on PATH), else unchanged (left to the PATH lookup)."""
+    if os.sep in name:
+        return name
+    beside = Path(sys.executable).parent / name
+    return str(beside) if beside.exists() else name
 
 
 def set_parent_death_signal() -> None:

@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from copad_launch.supervisor import set_parent_death_signal
+from copad_launch.supervisor import resolve_executable, set_parent_death_signal
 
 #: Domain ids used for leases. 0 (the default domain of a user's live system) is never used.
 DOMAIN_RANGE = range(1, 101)
@@ -159,15 +159,6 @@ class ProcessGroup:
 
     def __exit__(self, *exc) -> None:
         self.stop_all()
-
-
-def resolve_executable(name: str) -> str:
-    """A bare command name -> the console script beside ``sys.executable`` when there is one
-    (the venv's ``bin/`` need not be on PATH), else unchanged (PATH lookup)."""
-    if os.sep in name:
-        return name
-    beside = Path(sys.executable).parent / name
-    return str(beside) if beside.exists() else name
 
 
 def pid_exists(pid: int) -> bool:
