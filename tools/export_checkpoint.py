@@ -1,30 +1,34 @@
 #!/usr/bin/env python3
-"""Export a training checkpoint for shipping: weights in fp16, config and metrics kept, the
-optimizer / scheduler state dropped. Usage: export_checkpoint.py RUN/last.pt OUT.pt"""
+"""Export a checkpoint for shipping: safetensors weights (fp16) + JSON config, metrics kept,
+the optimizer / scheduler state dropped. Usage: export_checkpoint.py SRC DST
+
+SRC: any checkpoint copad_predictor reads (a training ``RUN/last.pt`` / ``best.pt`` written by
+``copad-train``, read with ``torch.load(weights_only=True)``, or a shipping-format file). DST is
+written in the shipping format (see ``copad_predictor.checkpoint``) whatever its name, then
+loaded back into the network as a check. Nothing in SRC can run code while it is read."""
 import argparse
 import sys
 from pathlib import Path
 
-import torch
-
-from copad_predictor.checkpoint import load_checkpoint, load_model
+from copad_predictor.checkpoint import (CheckpointError, export_checkpoint, load_checkpoint,
+                                        load_model)
+from copad_predictor.config import ConfigMismatchError
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('checkpoint', type=Path)
-    ap.add_argument('out', type=Path)
+    ap.add_argument('checkpoint', type=Path, help='SRC')
+    ap.add_argument('out', type=Path, help='DST')
+    ap.add_argument('--fp32', action='store_true', help='keep the weights in float32')
     args = ap.parse_args(argv)
-    ckpt, _ = load_checkpoint(args.checkpoint)
-    shipped = {k: v for k, v in ckpt.items() if k in ('config', 'code_version', 'metrics', 'epoch')}
-    shipped['state_dict'] = {k: (v.half() if v.is_floating_point() else v)
-                             for k, v in ckpt['state_dict'].items()}
-    shipped['source'] = str(args.checkpoint)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix('.tmp')
-    torch.save(shipped, tmp)
-    tmp.replace(args.out)
-    load_model(args.out)                    # the exported file loads into the network
+    try:
+        ckpt, _ = load_checkpoint(args.checkpoint)
+        ckpt.setdefault('source', str(args.checkpoint))
+        export_checkpoint(ckpt, args.out, half=not args.fp32)
+        load_model(args.out)                    # the exported file loads into the network
+    except (CheckpointError, ConfigMismatchError) as e:
+        print(f'export_checkpoint: {e}', file=sys.stderr)
+        return 2
     print(f'{args.out}: {args.out.stat().st_size / 1e6:.1f} MB')
     return 0
 

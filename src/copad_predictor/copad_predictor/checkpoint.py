@@ -1,14 +1,36 @@
-"""Checkpoints: {config, state_dict, code_version, metrics, ...}; loading checks the fit.
+"""Checkpoints are data, not code: {config, state_dict, code_version, metrics, ...}.
 
-A checkpoint is refused with :class:`~copad_predictor.config.ConfigMismatchError` naming the
-field(s) when its stored config has fields this code does not know (or lacks fields it needs),
-when it differs from an ``expected_config`` passed by the caller, when its model format differs
-from the code's, or when its weights do not fit the network the config describes.
+Two file formats, told apart by their content (never by the file name), neither of which can
+run code when it is read:
+
+- **shipping format** (:func:`export_checkpoint`, ``tools/export_checkpoint.py``; the shipped
+  ``checkpoints/copad_sim.pt``): a `safetensors <https://huggingface.co/docs/safetensors>`_ file.
+  The weights are its tensors; the config, code version, metrics and the rest are one JSON
+  document of plain values in its header metadata (key ``copad``). No pickle at all.
+- **training format** (:func:`save_checkpoint`, ``RUN/last.pt`` / ``RUN/best.pt``, which may hold
+  the optimizer / scheduler state): ``torch.save`` of tensors and plain values only (checked when
+  writing), read back with ``torch.load(..., weights_only=True)`` - torch's restricted unpickler,
+  which refuses any other object. The legacy (pre-zip) torch format is read the same way.
+
+Anything else - a pickle naming a function or class, a non-regular file (``/dev/zero``, a FIFO),
+a file over :data:`MAX_CHECKPOINT_BYTES` - is refused with :class:`CheckpointError`, whose
+message starts with the file's path. A checkpoint is refused with
+:class:`~copad_predictor.config.ConfigMismatchError` naming the field(s) when its stored config
+has fields this code does not know (or lacks fields it needs), when it differs from an
+``expected_config`` passed by the caller, when its model format differs from the code's, or
+when its weights do not fit the network the config describes.
 """
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
+import pickle
+import re
+import stat
+import struct
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -16,41 +38,246 @@ from . import MODEL_FORMAT, __version__
 from .config import ConfigMismatchError, CoPADConfig
 from .model import CoPAD
 
+#: Largest checkpoint file read (the paper-sized model in fp32 with Adam state is ~40 MB).
+MAX_CHECKPOINT_BYTES = 2 << 30
+#: Largest JSON header (config + metrics) of a shipping-format file.
+MAX_METADATA_BYTES = 1 << 20
+#: safetensors metadata key holding the JSON document.
+METADATA_KEY = 'copad'
+FORMAT_NAME = 'copad-checkpoint'
+
+
+class CheckpointError(ValueError):
+    """A file refused as a checkpoint (not data only, not a regular file, too large, corrupt);
+    the message starts with the path."""
+
 
 def code_version() -> dict:
     return {'package': __version__, 'model_format': MODEL_FORMAT}
 
 
+# ----------------------------------------------------------------------------- plain values
+def plain(value: Any, *, tensors: bool = False, where: str = 'value'):
+    """``value`` as JSON-like plain Python (dict with str keys, list, str, int, float, bool,
+    None); numpy scalars / arrays and tuples are converted, tensors kept when ``tensors``.
+    Anything else raises TypeError naming where it was found."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        return float(value)
+    if tensors and isinstance(value, torch.Tensor):
+        return value
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            if isinstance(k, bool) or not isinstance(k, (str, int)):
+                raise TypeError(f'{where}: key {k!r} is not a string or integer')
+            out[k] = plain(v, tensors=tensors, where=f'{where}.{k}')
+        return out
+    if isinstance(value, (list, tuple)):
+        return [plain(v, tensors=tensors, where=f'{where}[{i}]') for i, v in enumerate(value)]
+    try:
+        import numpy as np
+        if isinstance(value, np.generic):
+            return plain(value.item(), tensors=tensors, where=where)
+        if isinstance(value, np.ndarray):
+            return plain(value.tolist(), tensors=tensors, where=where)
+    except ImportError:  # pragma: no cover
+        pass
+    raise TypeError(f'{where}: {type(value).__name__} is not a plain value (checkpoints hold '
+                    'only tensors, numbers, strings, lists and dicts)')
+
+
+def config_to_dict(cfg: CoPADConfig) -> dict:
+    """Every field of the config dataclass as plain values (generic over its fields)."""
+    return plain({f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}, where='config')
+
+
+def config_from_dict(data: dict, path: str | Path = '') -> CoPADConfig:
+    """Strict: the stored config names exactly the code's fields. JSON lists are turned back
+    into tuples where the field's default is a tuple."""
+    if not isinstance(data, dict):
+        raise ConfigMismatchError(f'{path}: config is a {type(data).__name__}, not a mapping',
+                                  ['config'])
+    data = dict(data)
+    for f in dataclasses.fields(CoPADConfig):
+        default = (f.default if f.default is not dataclasses.MISSING
+                   else f.default_factory() if f.default_factory is not dataclasses.MISSING
+                   else None)
+        if isinstance(default, tuple) and isinstance(data.get(f.name), list):
+            data[f.name] = tuple(data[f.name])
+    try:
+        return CoPADConfig.from_dict(data, strict=True)
+    except ConfigMismatchError as e:
+        raise ConfigMismatchError(f'{path}: {e}', e.fields) from None
+
+
+# ----------------------------------------------------------------------------- writing
+def _atomic(path: Path, write) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f'.tmp{os.getpid()}')
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o644)        # a shipped file is read by others (the writers use 0o600)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
 def save_checkpoint(path: str | Path, model: torch.nn.Module, cfg: CoPADConfig,
                     metrics: dict | None = None, **extra) -> Path:
-    """Write atomically (temporary file + rename). ``extra``: optimizer state, epoch, ..."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Training format, written atomically (temporary file + rename). ``extra``: optimizer /
+    scheduler state dicts, epoch, ... - tensors and plain values only (TypeError otherwise),
+    so that the file loads with ``torch.load(weights_only=True)``."""
     model = getattr(model, 'module', model)          # unwrap DDP
-    data = {'config': cfg.to_dict(), 'state_dict': model.state_dict(),
-            'code_version': code_version(), 'metrics': dict(metrics or {}), **extra}
-    tmp = path.with_name(path.name + f'.tmp{os.getpid()}')
-    torch.save(data, tmp)
-    os.replace(tmp, path)
-    return path
+    data = {'format': FORMAT_NAME, 'config': config_to_dict(cfg),
+            'state_dict': dict(model.state_dict()), 'code_version': code_version(),
+            'metrics': plain(dict(metrics or {}), where='metrics'),
+            **{k: plain(v, tensors=True, where=k) for k, v in extra.items()}}
+    return _atomic(Path(path), lambda tmp: torch.save(data, tmp))
+
+
+def export_checkpoint(ckpt: dict, out: str | Path, *, half: bool = True,
+                      keep: tuple[str, ...] = ('metrics', 'epoch', 'source')) -> Path:
+    """Shipping format (safetensors + JSON metadata) from a loaded checkpoint dict (as returned by
+    :func:`load_checkpoint`): weights (floating ones in fp16 when ``half``), config, code
+    version and the ``keep`` entries; optimizer / scheduler state dropped."""
+    from safetensors.torch import save_file
+    tensors = {}
+    for k, v in ckpt['state_dict'].items():
+        v = v.detach().to('cpu')
+        if half and v.is_floating_point():
+            v = v.half()
+        tensors[k] = v.contiguous().clone()         # no shared storage (safetensors refuses it)
+    doc = {'format': FORMAT_NAME, 'config': plain(ckpt['config'], where='config'),
+           'code_version': plain(ckpt['code_version'], where='code_version')}
+    doc.update({k: plain(ckpt[k], where=k) for k in keep if k in ckpt})
+    text = json.dumps(doc, sort_keys=True)
+    if len(text) > MAX_METADATA_BYTES:
+        raise ValueError(f'{out}: metadata of {len(text)} bytes is over {MAX_METADATA_BYTES}')
+    return _atomic(Path(out), lambda tmp: save_file(tensors, str(tmp),
+                                                    metadata={METADATA_KEY: text}))
+
+
+# ----------------------------------------------------------------------------- reading
+def _check_file(path: Path) -> int:
+    try:
+        st = os.stat(path)
+    except OSError as e:
+        raise CheckpointError(f'{path}: cannot read: {e.strerror}') from None
+    if not stat.S_ISREG(st.st_mode):
+        raise CheckpointError(f'{path}: not a regular file (a checkpoint must be one)')
+    if st.st_size > MAX_CHECKPOINT_BYTES:
+        raise CheckpointError(f'{path}: {st.st_size} bytes, over the {MAX_CHECKPOINT_BYTES} '
+                              'bytes a checkpoint may have')
+    return st.st_size
+
+
+def file_format(path: str | Path) -> str:
+    """'safetensors', 'torch-zip' or 'torch-legacy' (anything else: read as legacy, refused
+    there unless it is one), from the first bytes."""
+    path = Path(path)
+    size = _check_file(path)
+    with open(path, 'rb') as f:
+        head = f.read(9)
+    if head[:4] == b'PK\x03\x04':
+        return 'torch-zip'
+    if len(head) == 9:
+        (n,) = struct.unpack('<Q', head[:8])
+        if 0 < n <= size - 8 and head[8:9] == b'{':
+            return 'safetensors'
+    return 'torch-legacy'
+
+
+def _read_safetensors(path: Path) -> dict:
+    from safetensors import safe_open
+    try:
+        with safe_open(str(path), framework='pt', device='cpu') as f:
+            meta = f.metadata() or {}
+            text = meta.get(METADATA_KEY)
+            if text is None:
+                raise CheckpointError(f'{path}: safetensors file without {METADATA_KEY!r} '
+                                      'metadata: not a CoPAD checkpoint')
+            if len(text) > MAX_METADATA_BYTES:
+                raise CheckpointError(f'{path}: metadata of {len(text)} bytes is over '
+                                      f'{MAX_METADATA_BYTES}')
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+    except CheckpointError:
+        raise
+    except Exception as e:  # noqa: BLE001 - any parse error of the file
+        raise CheckpointError(f'{path}: not a readable safetensors file: '
+                              f'{type(e).__name__}: {e}') from None
+    try:
+        doc = json.loads(text)
+    except (ValueError, RecursionError) as e:
+        raise CheckpointError(f'{path}: metadata is not valid JSON: {e}') from None
+    if not isinstance(doc, dict):
+        raise CheckpointError(f'{path}: metadata is not a JSON object')
+    doc['state_dict'] = tensors
+    return doc
+
+
+def _read_torch(path: Path) -> dict:
+    try:
+        data = torch.load(path, map_location='cpu', weights_only=True)
+    except pickle.UnpicklingError as e:
+        lines = [ln.strip() for ln in str(e).splitlines()]
+        named = re.search(r'GLOBAL ([\w.]+)', str(e))
+        if named:
+            raise CheckpointError(
+                f'{path}: refused: the file holds objects other than tensors and plain values '
+                f'(its pickle calls {named.group(1)}, code that would run on loading); '
+                'nothing in it was run') from None
+        detail = next((ln for ln in lines if ln.startswith('Unsupported')), lines[0] if lines
+                      else '')
+        raise CheckpointError(f'{path}: not a readable checkpoint (the restricted unpickler '
+                              f'stopped: {detail}); nothing in it was run') from None
+    except Exception as e:  # noqa: BLE001 - corrupt / truncated / not a torch file
+        msg = str(e).strip().splitlines()
+        raise CheckpointError(f'{path}: not a readable checkpoint: {type(e).__name__}: '
+                              f'{msg[0] if msg else ""}') from None
+    if not isinstance(data, dict):
+        raise CheckpointError(f'{path}: holds a {type(data).__name__}, not a checkpoint dict')
+    return data
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """The raw checkpoint dict of either format (CPU tensors), nothing validated but safety."""
+    path = Path(path)
+    fmt = file_format(path)
+    data = _read_safetensors(path) if fmt == 'safetensors' else _read_torch(path)
+    data['file_format'] = fmt
+    return data
 
 
 def load_checkpoint(path: str | Path, map_location='cpu',
                     expected_config: CoPADConfig | None = None) -> tuple[dict, CoPADConfig]:
-    """Read a checkpoint and its config; raises ConfigMismatchError (see module doc)."""
-    ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    """Read a checkpoint and its config; raises CheckpointError / ConfigMismatchError (see the
+    module doc). Tensors are on the CPU (``map_location`` applies to :func:`load_model`)."""
+    path = Path(path)
+    ckpt = read_checkpoint(path)
     for key in ('config', 'state_dict', 'code_version'):
         if key not in ckpt:
             raise ConfigMismatchError(f'{path}: not a CoPAD checkpoint (no {key!r})', [key])
+    if not isinstance(ckpt['code_version'], dict):
+        raise ConfigMismatchError(f'{path}: code_version is not a mapping', ['code_version'])
+    sd = ckpt['state_dict']
+    if not isinstance(sd, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                           for k, v in sd.items()):
+        raise ConfigMismatchError(f'{path}: state_dict is not a mapping of names to tensors',
+                                  ['state_dict'])
     fmt = ckpt['code_version'].get('model_format')
     if fmt != MODEL_FORMAT:
         raise ConfigMismatchError(
             f'{path}: model_format {fmt} does not match the code ({MODEL_FORMAT}); written by '
             f'copad_predictor {ckpt["code_version"].get("package")}', ['model_format'])
-    try:
-        cfg = CoPADConfig.from_dict(ckpt['config'], strict=True)
-    except ConfigMismatchError as e:
-        raise ConfigMismatchError(f'{path}: {e}', e.fields) from None
+    cfg = config_from_dict(ckpt['config'], path)
     if expected_config is not None:
         diff = cfg.diff(expected_config)
         if diff:
@@ -62,11 +289,15 @@ def load_checkpoint(path: str | Path, map_location='cpu',
 
 def load_model(path: str | Path, map_location='cpu',
                expected_config: CoPADConfig | None = None) -> tuple[CoPAD, CoPADConfig, dict]:
-    """(model in eval mode, its config, the raw checkpoint)."""
+    """(model in eval mode on ``map_location``, its config, the raw checkpoint)."""
     ckpt, cfg = load_checkpoint(path, map_location, expected_config)
     model = CoPAD(cfg)
+    state = ckpt['state_dict']
+    for k, v in state.items():
+        if v.is_floating_point() and not torch.isfinite(v).all():
+            raise CheckpointError(f'{path}: weight {k} holds non-finite values')
     try:
-        result = model.load_state_dict(ckpt['state_dict'], strict=False)
+        result = model.load_state_dict(state, strict=False)
     except RuntimeError as e:        # shape mismatches
         raise ConfigMismatchError(f'{path}: weights do not fit the network of its config: '
                                   f'{str(e).splitlines()[-1].strip()}', ['state_dict']) from None
@@ -77,3 +308,4 @@ def load_model(path: str | Path, map_location='cpu',
             f'missing {result.missing_keys[:5]}, unexpected {result.unexpected_keys[:5]})', names)
     model.to(map_location if isinstance(map_location, (str, torch.device)) else 'cpu')
     return model.eval(), cfg, ckpt
+

@@ -1,0 +1,163 @@
+"""Checkpoints are data, not code (issue 12, item 0): no file the predictor reads as a
+checkpoint can run code; refusals name the file."""
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from copad_predictor.checkpoint import (CheckpointError, export_checkpoint, file_format,
+                                        load_checkpoint, load_model, save_checkpoint)
+from copad_predictor.inference import SHIPPED_CHECKPOINT
+from copad_predictor.model import CoPAD
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+class _Payload:
+    """Unpickling this runs code: it writes ``marker``."""
+
+    def __init__(self, marker: Path):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (exec, (f'open({self.marker!r}, "w").write("the payload ran")',))
+
+
+def _evil_dict(tiny, marker):
+    cfg = tiny()
+    return {'config': cfg.to_dict(), 'state_dict': CoPAD(cfg).state_dict(),
+            'code_version': {'package': '0.1.0', 'model_format': 1}, 'metrics': {},
+            'evil': _Payload(marker)}
+
+
+@pytest.mark.parametrize('fmt', ['zip', 'legacy', 'raw-pickle'])
+def test_malicious_pickle_does_not_run(tiny, tmp_path, fmt):
+    marker = tmp_path / 'pwned'
+    evil = tmp_path / f'evil-{fmt}.pt'
+    if fmt == 'raw-pickle':
+        evil.write_bytes(pickle.dumps(_evil_dict(tiny, marker)))
+        control = lambda: pickle.loads(evil.read_bytes())  # noqa: E731
+    else:
+        torch.save(_evil_dict(tiny, marker), evil, _use_new_zipfile_serialization=fmt == 'zip')
+        control = lambda: torch.load(evil, weights_only=False)  # noqa: E731
+    # Control: the file really is malicious - an unrestricted load runs the payload.
+    control()
+    assert marker.read_text() == 'the payload ran'
+    marker.unlink()
+
+    for load in (load_checkpoint, load_model):
+        with pytest.raises(CheckpointError) as e:
+            load(evil)
+        assert str(e.value).startswith(str(evil)), e.value
+        assert not marker.exists(), f'{load.__name__} ran the payload of {evil.name}'
+    assert 'nothing in it was run' in str(e.value)
+    if fmt != 'raw-pickle':
+        assert 'its pickle calls exec' in str(e.value)
+
+
+def test_forecaster_refuses_malicious_checkpoint(tiny, tmp_path):
+    from copad_predictor.inference import Forecaster
+    marker = tmp_path / 'pwned'
+    evil = tmp_path / 'evil.pt'
+    torch.save(_evil_dict(tiny, marker), evil)
+    f = Forecaster(str(evil))
+    assert f.is_fallback and not marker.exists()
+    assert str(evil) in f.problem
+
+
+def test_non_regular_and_oversized_files_refused(tmp_path, monkeypatch):
+    with pytest.raises(CheckpointError, match='/dev/zero: not a regular file'):
+        load_model('/dev/zero')
+    fifo = tmp_path / 'fifo.pt'
+    os.mkfifo(fifo)
+    with pytest.raises(CheckpointError, match='not a regular file'):
+        load_model(fifo)                        # returns at once (a read would block)
+    import copad_predictor.checkpoint as ck
+    monkeypatch.setattr(ck, 'MAX_CHECKPOINT_BYTES', 1000)
+    with pytest.raises(CheckpointError, match='over the 1000 bytes'):
+        load_model(SHIPPED_CHECKPOINT)
+    junk = tmp_path / 'junk.pt'
+    junk.write_bytes(b'\x00' * 64)
+    monkeypatch.undo()
+    with pytest.raises(CheckpointError, match=f'^{junk}: not a readable checkpoint'):
+        load_model(junk)
+
+
+def test_shipped_checkpoint_is_safetensors_and_loads():
+    assert file_format(SHIPPED_CHECKPOINT) == 'safetensors'
+    model, cfg, meta = load_model(SHIPPED_CHECKPOINT)
+    assert meta['file_format'] == 'safetensors' and meta['metrics']
+    assert sum(p.numel() for p in model.parameters()) > 0
+    # No pickle anywhere: torch's own loader does not even recognise it.
+    with pytest.raises(Exception):
+        torch.load(SHIPPED_CHECKPOINT, weights_only=True)
+
+
+def test_training_checkpoint_with_optimizer_loads_weights_only(tiny, tmp_path):
+    import numpy as np
+    cfg = tiny()
+    model = CoPAD(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=4)
+    model(next(iter([_batch(cfg)])))['loc'].sum().backward()
+    opt.step()
+    sched.step()
+    path = save_checkpoint(tmp_path / 'last.pt', model, cfg,
+                           metrics={'val_minFDE': np.float64(1.5), 'count': np.int64(3)},
+                           optimizer=opt.state_dict(), scheduler=sched.state_dict(), epoch=1,
+                           best_val_minFDE=float('inf'))
+    torch.load(path, weights_only=True)           # the plain-types contract
+    ckpt, cfg2 = load_checkpoint(path)
+    assert cfg2 == cfg and ckpt['file_format'] == 'torch-zip'
+    assert ckpt['metrics'] == {'val_minFDE': 1.5, 'count': 3}
+    opt2 = torch.optim.AdamW(CoPAD(cfg).parameters(), lr=1e-3)
+    opt2.load_state_dict(ckpt['optimizer'])
+    torch.optim.lr_scheduler.CosineAnnealingLR(opt2, T_max=4).load_state_dict(ckpt['scheduler'])
+    with pytest.raises(TypeError, match='not a plain value'):
+        save_checkpoint(tmp_path / 'x.pt', model, cfg, extra_object=object())
+
+
+def _batch(cfg):
+    from copad_predictor.data.batch import collate
+    from copad_predictor.data.preprocess import scene_to_sample
+    from copad_predictor.synthetic import make_scene
+    return collate([scene_to_sample(make_scene(4, seed=1, scene_id='s1'), cfg)])
+
+
+def test_export_tool_round_trip(tiny, tmp_path):
+    cfg = tiny()
+    model = CoPAD(cfg).eval()
+    src = save_checkpoint(tmp_path / 'last.pt', model, cfg, metrics={'minFDE': 2.0}, epoch=5,
+                          optimizer=torch.optim.SGD(model.parameters(), lr=0.1).state_dict())
+    dst = tmp_path / 'ship' / 'model.pt'
+    r = subprocess.run([sys.executable, str(REPO / 'tools' / 'export_checkpoint.py'), str(src),
+                        str(dst)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert file_format(dst) == 'safetensors'
+    loaded, cfg2, meta = load_model(dst)
+    assert cfg2 == cfg and meta['epoch'] == 5 and meta['metrics'] == {'minFDE': 2.0}
+    assert 'optimizer' not in meta and meta['source'] == str(src)
+    assert all(v.dtype == torch.float16 for v in meta['state_dict'].values()
+               if v.is_floating_point())
+    # A refused source: one line on stderr naming the file, exit 2, no traceback.
+    evil = tmp_path / 'evil.pt'
+    torch.save({'x': _Payload(tmp_path / 'pwned')}, evil)
+    r = subprocess.run([sys.executable, str(REPO / 'tools' / 'export_checkpoint.py'), str(evil),
+                        str(tmp_path / 'out.pt')], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and 'Traceback' not in r.stderr and str(evil) in r.stderr
+    assert not (tmp_path / 'pwned').exists() and not (tmp_path / 'out.pt').exists()
+
+
+def test_export_api_in_process(tiny, tmp_path):
+    cfg = tiny()
+    src = save_checkpoint(tmp_path / 'a.pt', CoPAD(cfg), cfg)
+    ckpt, _ = load_checkpoint(src)
+    out = export_checkpoint(ckpt, tmp_path / 'b.safetensors', half=False)
+    _, cfg2, meta = load_model(out)
+    assert cfg2 == cfg
+    for k, v in ckpt['state_dict'].items():
+        assert torch.equal(v, meta['state_dict'][k])
