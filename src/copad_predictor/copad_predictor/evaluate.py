@@ -1,12 +1,20 @@
 """copad-eval: minADE / minFDE / MR of a checkpoint (and of constant velocity) on one split.
 
-    copad-eval --data DIR --checkpoint CKPT [--split val] [--json OUT] [--markdown OUT]
-               [--plot N --plot-dir D] [--max-scenes N] [--batch-size B] [--cache-dir D]
+    copad-eval --data DIR --checkpoint CKPT [--split val] [--truth vehicle-side|ground-truth]
+               [--json OUT] [--markdown OUT] [--plot N --plot-dir D] [--max-scenes N]
+               [--batch-size B] [--cache-dir D]
 
 Metrics at K = 6, best mode by final displacement, miss at 2.0 m, on the TARGET_AGENT (official)
-and on all predicted agents with a full future. The ground truth is the one the checkpoint was
-trained with (``target_source``: vehicle-side future, or the synthesizer's noise-free truth),
-and is named in the outputs.
+and on "all agents" (every track of the history with >= 2 observed steps and a complete true
+future), per class (vehicles, pedestrians, cyclists, other) too; smoothness (mean absolute jerk
+of the best mode vs the truth), stationary agents, and the calibration of the mode
+probabilities (Brier score of the best mode, reliability table; a plot with ``--plot``).
+
+The truth (``--truth``): ``vehicle-side`` (default, the official benchmark: the vehicle-side
+future of the track's vehicle-side id) or ``ground-truth`` (the synthesizer's noise-free future,
+the ``copad-ground-truth/`` folder of the dataset; scenes without that file are dropped and
+counted). Every output names the truth, the number of scenes, and per agent set the candidates,
+the targets scored and the targets dropped with the reason (scored + dropped = candidates).
 """
 from __future__ import annotations
 
@@ -22,10 +30,81 @@ import torch
 from .baseline import constant_velocity
 from .config import CoPADConfig
 from .data.batch import Batch, collate
-from .metrics import MetricAccumulator, evaluation_masks
+from .metrics import (CLASSES, MISS_THRESHOLD, STATIONARY_THRESHOLD, AgentRecords,
+                      MetricAccumulator, class_of_type, evaluation_masks)
 from .predict import outputs_to_scene
+from .vocab import AGENT_TYPES
 
 GROUPS = ('target', 'all')
+#: --truth value -> preprocessing ``target_source``.
+TRUTH_SOURCES = {'vehicle-side': 'vehicle', 'ground-truth': 'ground_truth'}
+#: --truth value -> label written in the outputs (``result['ground_truth']``).
+TRUTH_LABELS = {'vehicle-side': 'vehicle-side future',
+                'ground-truth': 'synthesizer noise-free truth'}
+METHOD_LABELS = {'model': 'CoPAD', 'constant_velocity': 'constant velocity'}
+
+#: Drop reasons (keys of ``result['dropped'][group]``), in the order they are tested.
+R_HISTORY = 'fewer than 2 observed history steps'
+R_NO_VEH_ID = 'no vehicle-side id (roadside-only track)'
+R_NO_VEH_FUTURE = 'no vehicle-side future (its vehicle-side track ends with the history)'
+R_NO_TARGET = 'no future at all in the truth'
+R_NO_GT = 'no ground-truth future (no true agent matched to the track, or it leaves)'
+R_FINAL = 'final future step missing'
+R_INCOMPLETE = 'incomplete future (a future step missing)'
+R_NO_GT_FILE = 'no ground-truth file (copad-ground-truth/<split>/data/<scene>.csv)'
+
+DEFINITIONS = {
+    'target': 'TARGET_AGENT (official): the dataset\'s TARGET_AGENT track of the history, '
+              'predicted (>= 2 observed history steps), with the final future step known in the '
+              'truth (ADE over the known steps).',
+    'all': 'all agents: every track observed in the 5 s history (after the fusion of the '
+           'checkpoint\'s input mode) with >= 2 observed history steps and all 50 future steps '
+           'known in the truth.',
+    'candidates': 'target: the TARGET_AGENT tracks of the history; all: every track of the '
+                  'history. scored + dropped = candidates.',
+    'best_mode': 'the mode with the smallest final displacement; miss = its final error > '
+                 f'{MISS_THRESHOLD} m.',
+    'jerk': 'mean absolute jerk [m/s^3]: mean |third finite difference| / dt^3 over the 50 future '
+            'points (dt = 0.1 s, windows of 4 consecutive known points), of the best mode and of '
+            'the true future; ratio = best mode / truth.',
+    'stationary': f'stationary agent: every known true future position within '
+                  f'{STATIONARY_THRESHOLD} m of the first one (where it stands); medians of the '
+                  'final displacement of the best mode and of the top-probability mode from there.',
+    'brier': 'Brier score of the best mode: sum_k (p_k - [k = best])^2, mean over agents (uniform '
+             'probabilities at K = 6: 0.833); reliability: over all (agent, mode) pairs, '
+             'probability bin vs frequency of being the best mode; ECE over 10 bins.',
+    'classes': 'vehicles = VEHICLE, pedestrians = PEDESTRIAN, cyclists = BICYCLE, other = '
+               'UNKNOWN / UNKNOWN_UNMOVABLE (the dataset\'s type strings).',
+}
+
+
+def truth_of_config(cfg: CoPADConfig) -> str:
+    return 'vehicle-side' if cfg.target_source == 'vehicle' else 'ground-truth'
+
+
+def eval_config(cfg: CoPADConfig, truth: str | None) -> CoPADConfig:
+    """The checkpoint's config with the preprocessing's ``target_source`` set for ``truth``."""
+    if truth is None:
+        return cfg
+    if truth not in TRUTH_SOURCES:
+        raise ValueError(f'--truth must be one of {sorted(TRUTH_SOURCES)}, got {truth!r}')
+    return cfg.with_overrides({'target_source': TRUTH_SOURCES[truth]})
+
+
+def scenes_for_truth(root, split: str, scene_ids: list[str], truth: str):
+    """(scene ids to evaluate, {dropped reason: count}). ``ground-truth`` keeps the scenes with a
+    ground-truth file; raises FileNotFoundError naming the folder when there is none at all."""
+    if truth != 'ground-truth':
+        return list(scene_ids), {}
+    from copad_dataset.layout import ground_truth_csv
+    keep = [s for s in scene_ids if ground_truth_csv(root, split, s).is_file()]
+    if scene_ids and not keep:
+        folder = ground_truth_csv(root, split, 'x').parent
+        raise FileNotFoundError(
+            f'--truth ground-truth: no ground-truth file in {folder} (the copad-ground-truth/ '
+            'folder exists only for synthesized scenes, copad-sim); use --truth vehicle-side')
+    dropped = len(scene_ids) - len(keep)
+    return keep, ({R_NO_GT_FILE: dropped} if dropped else {})
 
 
 def merged_history(batch: Batch, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -40,14 +119,42 @@ def merged_history(batch: Batch, b: int) -> tuple[np.ndarray, np.ndarray]:
     return out_p, out_v
 
 
-class Evaluator:
-    """Accumulates model and constant-velocity metrics over batches."""
+def drop_reasons(agent_mask, predict_mask, target_valid, is_target, truth: str,
+                 has_vehicle_id=None) -> dict[str, dict[str, np.ndarray]]:
+    """Per agent set, {reason: (N,) bool} of the candidates that are not scored (one reason per
+    agent, the first that applies). ``has_vehicle_id`` (N,) bool or None (unknown)."""
+    am, pm = np.asarray(agent_mask, bool), np.asarray(predict_mask, bool)
+    tv = np.asarray(target_valid, bool)
+    cand = {'target': am & np.asarray(is_target, bool), 'all': am}
+    none_at_all = pm & ~tv.any(axis=1)
+    if truth == 'vehicle-side' and has_vehicle_id is not None:
+        hv = np.asarray(has_vehicle_id, bool)
+        future = [(R_NO_VEH_ID, none_at_all & ~hv), (R_NO_VEH_FUTURE, none_at_all & hv)]
+    else:
+        future = [(R_NO_GT if truth == 'ground-truth' else R_NO_TARGET, none_at_all)]
+    out = {}
+    for g, c in cand.items():
+        last = (R_FINAL, pm & tv.any(axis=1) & ~tv[:, -1]) if g == 'target' else \
+            (R_INCOMPLETE, pm & tv.any(axis=1) & ~tv.all(axis=1))
+        out[g] = {r: c & m for r, m in [(R_HISTORY, ~pm)] + future + [last]}
+    return out
 
-    def __init__(self, cfg: CoPADConfig, baseline: bool = True):
+
+class Evaluator:
+    """Accumulates model and constant-velocity metrics over batches, with the candidate / drop
+    accounting and per-class records."""
+
+    def __init__(self, cfg: CoPADConfig, baseline: bool = True, truth: str | None = None):
         self.cfg = cfg
+        self.truth = truth or truth_of_config(cfg)
         self.methods = ['model'] + (['constant_velocity'] if baseline else [])
         self.acc = {m: {g: MetricAccumulator() for g in GROUPS} for m in self.methods}
+        self.rec = {m: {g: AgentRecords() for g in GROUPS} for m in self.methods}
         self.num_scenes = 0
+        self.scenes_without_target = 0
+        self.candidates = {g: 0 for g in GROUPS}
+        self.dropped = {g: {} for g in GROUPS}
+        self.scenes_dropped: dict[str, int] = {}
 
     @torch.no_grad()
     def add(self, model: torch.nn.Module | None, batch: Batch, device='cpu'):
@@ -61,26 +168,47 @@ class Evaluator:
             probs = res['probs'].float().cpu().numpy()
         tgt = batch.target.numpy()
         tv = batch.target_valid.numpy()
+        types = batch.agent_type.numpy()
         for b in range(batch.num_scenes):
-            masks = evaluation_masks(tv[b], (batch.predict_mask[b] & batch.agent_mask[b]).numpy(),
-                                     batch.is_target_agent[b].numpy())
+            am = batch.agent_mask[b].numpy()
+            pm = (batch.predict_mask[b] & batch.agent_mask[b]).numpy()
+            is_t = batch.is_target_agent[b].numpy()
+            masks = evaluation_masks(tv[b], pm, is_t)
+            meta = batch.meta[b] if b < len(batch.meta) else {}
+            ids, vs = meta.get('agent_ids'), meta.get('vehicle_side_ids')
+            has_vid = None
+            if ids is not None and vs is not None:
+                has_vid = np.zeros(len(am), bool)
+                has_vid[:len(ids)] = [bool(vs.get(str(a), '')) for a in ids]
+            reasons = drop_reasons(am, pm, tv[b], is_t, self.truth, has_vid)
+            if not (am & is_t).any():
+                self.scenes_without_target += 1
+            for g in GROUPS:
+                self.candidates[g] += int((am & (is_t if g == 'target' else True)).sum())
+                for r, m in reasons[g].items():
+                    if m.any():
+                        self.dropped[g][r] = self.dropped[g].get(r, 0) + int(m.sum())
+            classes = np.array([class_of_type(AGENT_TYPES[int(t)] if 0 <= int(t) < len(AGENT_TYPES)
+                                              else 'UNKNOWN') for t in types[b]])
             preds = {}
             if loc is not None:
-                preds['model'] = loc[b]
+                preds['model'] = (loc[b], probs[b])
             if 'constant_velocity' in self.methods:
                 hp, hv = merged_history(batch, b)
-                preds['constant_velocity'] = constant_velocity(
-                    hp, hv, self.cfg.future_steps, self.cfg.num_modes)[0]
-            for name, p in preds.items():
+                traj, cv_probs, _ = constant_velocity(hp, hv, self.cfg.future_steps,
+                                                      self.cfg.num_modes)
+                preds['constant_velocity'] = (traj, cv_probs)
+            for name, (p, pr) in preds.items():
                 for g in GROUPS:
                     m = masks[g]
                     if m.any():
                         self.acc[name][g].update(p[m], tgt[b][m], tv[b][m])
+                        self.rec[name][g].update(p[m], tgt[b][m], tv[b][m], pr[m], classes[m])
         self.num_scenes += batch.num_scenes
         return loc, probs
 
     def all_reduce(self) -> None:
-        """Sum the accumulators over a torch.distributed group."""
+        """Combine the accumulators over a torch.distributed group."""
         import torch.distributed as dist
         if not (dist.is_available() and dist.is_initialized()):
             return
@@ -94,18 +222,44 @@ class Evaluator:
         for i, a in enumerate(flat):
             a.load_sums(sums[4 * i:4 * i + 4])
         self.num_scenes = int(round(sums[-1]))
+        mine = {'rec': {m: {g: self.rec[m][g].state() for g in GROUPS} for m in self.methods},
+                'candidates': self.candidates, 'dropped': self.dropped,
+                'no_target': self.scenes_without_target}
+        every = [None] * dist.get_world_size()
+        dist.all_gather_object(every, mine)
+        self.candidates = {g: sum(e['candidates'][g] for e in every) for g in GROUPS}
+        self.scenes_without_target = sum(e['no_target'] for e in every)
+        dropped = {g: {} for g in GROUPS}
+        for e in every:
+            for g in GROUPS:
+                for r, n in e['dropped'][g].items():
+                    dropped[g][r] = dropped[g].get(r, 0) + n
+        self.dropped = dropped
+        for m in self.methods:
+            for g in GROUPS:
+                self.rec[m][g].load_state([p for e in every for p in e['rec'][m][g]])
 
     def result(self) -> dict:
         out = {m: {g: self.acc[m][g].result() for g in GROUPS} for m in self.methods}
-        out['num_scenes'] = self.num_scenes
-        out['ground_truth'] = ('vehicle-side future' if self.cfg.target_source == 'vehicle'
-                               else 'synthesizer noise-free truth')
+        for m in self.methods:
+            out[m]['details'] = {g: self.rec[m][g].result() for g in GROUPS}
+            out[m]['per_class'] = {g: self.rec[m][g].per_class() for g in GROUPS}
+        scored = {g: out[self.methods[0]][g]['count'] for g in GROUPS}
+        out.update(
+            num_scenes=self.num_scenes, truth=self.truth, ground_truth=TRUTH_LABELS[self.truth],
+            scenes_dropped=dict(self.scenes_dropped),
+            scenes_without_target_agent=self.scenes_without_target,
+            candidates=dict(self.candidates), scored=scored,
+            dropped={g: dict(self.dropped[g]) for g in GROUPS}, definitions=DEFINITIONS)
         return out
 
 
 def evaluate_model(model, loader, cfg: CoPADConfig, device='cpu', baseline: bool = True,
-                   distributed: bool = False, progress: bool = False) -> dict:
-    ev = Evaluator(cfg, baseline)
+                   distributed: bool = False, progress: bool = False,
+                   truth: str | None = None) -> dict:
+    """Metrics of ``model`` on ``loader`` (whose dataset was built with :func:`eval_config` of the
+    same ``truth``; None = the config's ``target_source``)."""
+    ev = Evaluator(cfg, baseline, truth)
     was = model.training
     model.eval()
     it = loader
@@ -120,25 +274,88 @@ def evaluate_model(model, loader, cfg: CoPADConfig, device='cpu', baseline: bool
     return ev.result()
 
 
-def _fmt(x) -> str:
-    return 'n/a' if x is None or (isinstance(x, float) and math.isnan(x)) else f'{x:.3f}'
+def _fmt(x, digits: int = 3) -> str:
+    return 'n/a' if x is None or (isinstance(x, float) and math.isnan(x)) else f'{x:.{digits}f}'
+
+
+def accounting_lines(result: dict) -> list[str]:
+    """Plain-text lines: truth, scenes, candidates / scored / dropped with reasons."""
+    lines = [f"Truth: {result.get('ground_truth', '?')} (--truth {result.get('truth', '?')}); "
+             f"scenes: {result.get('num_scenes')}"
+             + ''.join(f'; scenes dropped: {n} ({r})'
+                       for r, n in result.get('scenes_dropped', {}).items())
+             + (f"; scenes without a TARGET_AGENT track: {result['scenes_without_target_agent']}"
+                if result.get('scenes_without_target_agent') else '') + '.']
+    for g, label in (('target', 'TARGET_AGENT'), ('all', 'all agents')):
+        if g not in result.get('candidates', {}):
+            continue
+        drops = result['dropped'][g]
+        why = ', '.join(f'{n} {r}' for r, n in sorted(drops.items(), key=lambda x: -x[1]))
+        lines.append(f"{label}: {result['candidates'][g]} candidates, {result['scored'][g]} "
+                     f"scored, {sum(drops.values())} dropped" + (f' ({why})' if why else '') + '.')
+    return lines
 
 
 def markdown_table(result: dict, title: str = '') -> str:
-    lines = [f'### {title}' if title else '', '',
-             f"Ground truth: {result.get('ground_truth', '?')}; scenes: {result.get('num_scenes')}; "
-             'K = 6, best mode by final displacement, miss at 2.0 m.', '',
-             '| Method | Agents | minADE | minFDE | MR | count |',
-             '|---|---|---|---|---|---|']
-    for m in ('model', 'constant_velocity'):
-        if m not in result:
-            continue
+    methods = [m for m in ('model', 'constant_velocity') if m in result]
+    lines = [f'### {title}' if title else '', '']
+    lines += [x + '  ' for x in accounting_lines(result)]
+    lines += ['K = 6, best mode by final displacement, miss at 2.0 m. '
+              + DEFINITIONS['all'][0].upper() + DEFINITIONS['all'][1:], '',
+              '| Method | Agents | minADE | minFDE | MR | count |',
+              '|---|---|---|---|---|---|']
+    for m in methods:
         for g, label in (('target', 'TARGET_AGENT'), ('all', 'all agents (full future)')):
             r = result[m][g]
-            lines.append(f"| {'CoPAD' if m == 'model' else 'constant velocity'} | {label} | "
+            lines.append(f"| {METHOD_LABELS.get(m, m)} | {label} | "
                          f"{_fmt(r['minADE'])} | {_fmt(r['minFDE'])} | {_fmt(r['MR'])} | "
                          f"{r['count']} |")
+    if any('per_class' in result[m] for m in methods):
+        lines += ['', 'Per class:', '',
+                  '| Method | Agents | class | minADE | minFDE | MR | count |',
+                  '|---|---|---|---|---|---|---|']
+        for m in methods:
+            for g, label in (('target', 'TARGET_AGENT'), ('all', 'all agents')):
+                for c in CLASSES:
+                    r = result[m]['per_class'][g][c]
+                    if r['count']:
+                        lines.append(f"| {METHOD_LABELS.get(m, m)} | {label} | {c} | "
+                                     f"{_fmt(r['minADE'])} | {_fmt(r['minFDE'])} | "
+                                     f"{_fmt(r['MR'])} | {r['count']} |")
+    if any('details' in result[m] for m in methods):
+        lines += ['', f'Smoothness, stationary agents (true future within {STATIONARY_THRESHOLD} m '
+                  'of where they stand) and calibration (see "definitions" in the JSON):', '',
+                  '| Method | Agents | class | jerk best mode [m/s^3] | jerk truth | ratio | '
+                  'stationary n | median best-mode FD [m] | median top-prob FD [m] | '
+                  'Brier (best mode) | ECE |', '|---|---|---|---|---|---|---|---|---|---|---|']
+        for m in methods:
+            for g, label in (('target', 'TARGET_AGENT'), ('all', 'all agents')):
+                rows = [('all classes', result[m]['details'][g])]
+                rows += [(c, result[m]['per_class'][g][c]) for c in CLASSES
+                         if result[m]['per_class'][g][c]['count']]
+                for c, r in rows:
+                    rel = r.get('reliability') or {}
+                    lines.append(
+                        f"| {METHOD_LABELS.get(m, m)} | {label} | {c} | "
+                        f"{_fmt(r['jerk_best_mode'], 2)} | {_fmt(r['jerk_true'], 2)} | "
+                        f"{_fmt(r['jerk_ratio'], 2)} | {r['stationary_count']} | "
+                        f"{_fmt(r['stationary_median_best_fd'], 2)} | "
+                        f"{_fmt(r['stationary_median_top_fd'], 2)} | "
+                        f"{_fmt(r['brier_best_mode'])} | {_fmt(rel.get('ece'))} |")
     return '\n'.join(lines).lstrip() + '\n'
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def write_json(path, result: dict) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(result, indent=2, default=_json_default))
 
 
 def main(argv=None) -> int:
@@ -146,9 +363,13 @@ def main(argv=None) -> int:
     ap.add_argument('--data', required=True, help='V2X-Seq-TFD root folder')
     ap.add_argument('--checkpoint', required=True)
     ap.add_argument('--split', default='val')
+    ap.add_argument('--truth', choices=sorted(TRUTH_SOURCES), default='vehicle-side',
+                    help='the future to score against: vehicle-side (official, default) or '
+                         'ground-truth (the copad-ground-truth/ folder of synthesized scenes)')
     ap.add_argument('--json', help='write the metrics as JSON here')
     ap.add_argument('--markdown', help='write a markdown table here')
-    ap.add_argument('--plot', type=int, default=0, help='bird\'s-eye plots of the first N scenes')
+    ap.add_argument('--plot', type=int, default=0,
+                    help='bird\'s-eye plots of the first N scenes and the reliability plot')
     ap.add_argument('--plot-dir', default='plots')
     ap.add_argument('--max-scenes', type=int)
     ap.add_argument('--batch-size', type=int, default=8)
@@ -158,18 +379,28 @@ def main(argv=None) -> int:
     ap.add_argument('--threads', type=int, default=0, help='torch CPU threads (0 = default)')
     args = ap.parse_args(argv)
 
+    from copad_dataset.layout import list_scenes
+
     from .checkpoint import load_model
     from .data.dataset import SceneDataset
     if args.threads:
         torch.set_num_threads(args.threads)
     device = 'cuda' if torch.cuda.is_available() else 'cpu'
     model, cfg, ckpt = load_model(args.checkpoint, map_location=device)
+    cfg = eval_config(cfg, args.truth)
+    ids = list_scenes(args.data, args.split)
+    ids = ids[:args.max_scenes] if args.max_scenes else ids
+    try:
+        ids, scenes_dropped = scenes_for_truth(args.data, args.split, ids, args.truth)
+    except FileNotFoundError as e:
+        print(f'copad-eval: {e}', file=sys.stderr)
+        return 2
     ds = SceneDataset(args.data, args.split, cfg,
-                      cache_dir=False if args.no_cache else args.cache_dir,
-                      max_scenes=args.max_scenes)
+                      cache_dir=False if args.no_cache else args.cache_dir, scene_ids=ids)
     loader = torch.utils.data.DataLoader(ds, batch_size=args.batch_size, shuffle=False,
                                          collate_fn=collate, num_workers=0)
-    ev = Evaluator(cfg)
+    ev = Evaluator(cfg, truth=args.truth)
+    ev.scenes_dropped = scenes_dropped
     plotted = 0
     from tqdm import tqdm
     for batch in tqdm(loader, desc='eval', file=sys.stderr, mininterval=1.0):
@@ -185,11 +416,17 @@ def main(argv=None) -> int:
     result = ev.result()
     result.update(checkpoint=str(args.checkpoint), split=args.split, fusion=cfg.fusion,
                   epoch=ckpt.get('epoch'))
+    if args.plot:
+        from .plotting import plot_reliability
+        curves = {METHOD_LABELS[m]: result[m]['details']['all']['reliability']
+                  for m in ev.methods}
+        png = plot_reliability(curves, Path(args.plot_dir) / 'reliability.png',
+                               title=f'mode probabilities, all agents ({result["ground_truth"]})')
+        result['reliability_plot'] = str(png)
     table = markdown_table(result, f'{Path(args.checkpoint).name} on {args.split}')
     print(table)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=2))
+        write_json(args.json, result)
     if args.markdown:
         Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
         Path(args.markdown).write_text(table)

@@ -1,4 +1,5 @@
-"""Displacement metrics at K modes (plain numpy): minADE, minFDE, miss rate.
+"""Metrics at K modes (plain numpy): minADE, minFDE, miss rate, smoothness, stationary agents and
+calibration of the mode probabilities.
 
 Protocol (DAIR-V2X-Seq / Argoverse): for each evaluated agent the best of the K modes is the one
 with the smallest *final* displacement; minADE and minFDE are that mode's average and final L2
@@ -7,12 +8,32 @@ steps; agents whose final step is not valid are not evaluated.
 
 Two agent sets are reported: the dataset's TARGET_AGENT (official) and all predicted agents with a
 full future ("all agents").
+
+Beyond displacement (:class:`AgentRecords`, per agent, so medians and per-class rows can be taken):
+
+- **jerk**: mean absolute jerk [m/s^3] of a trajectory = mean over its windows of 4 consecutive
+  valid future points of |third finite difference| / dt^3 (dt = 0.1 s, the 50 future points of 5 s;
+  the magnitude of the 2-D jerk vector). Reported for the best mode and for the true future.
+- **stationary** agents: every valid true future position lies within ``STATIONARY_THRESHOLD`` =
+  0.5 m of the first valid one ("where it stands"). For them: median final displacement of the
+  best mode and of the top-probability mode from where it stands.
+- **calibration**: Brier score of the best mode, sum_k (p_k - [k = best])^2 per agent (0 = sure and
+  right; 5/6 for uniform probabilities at K = 6), and a reliability table over all (agent, mode)
+  pairs: predicted probability vs how often that mode is the best one; ECE = the count-weighted
+  mean |frequency - mean probability| over 10 equal-width bins.
 """
 from __future__ import annotations
 
 import numpy as np
 
 MISS_THRESHOLD = 2.0
+#: Spacing of the future points [s] (10 Hz).
+DT = 0.1
+#: [m] an agent whose true future stays this close to where it stands is "stationary".
+STATIONARY_THRESHOLD = 0.5
+#: Per-class rows: dataset ``type`` strings (copad_dataset.scene.OBJECT_TYPES) -> class name.
+CLASS_OF_TYPE = {'VEHICLE': 'vehicles', 'PEDESTRIAN': 'pedestrians', 'BICYCLE': 'cyclists'}
+CLASSES = ('vehicles', 'pedestrians', 'cyclists', 'other')
 
 
 def per_agent_errors(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None):
@@ -79,3 +100,174 @@ def evaluation_masks(target_valid: np.ndarray, predict_mask: np.ndarray,
     pm = np.asarray(predict_mask, bool)
     return {'target': np.asarray(is_target_agent, bool) & pm & target_valid[:, -1],
             'all': pm & target_valid.all(axis=1)}
+
+
+def class_of_type(name) -> str:
+    """'vehicles' / 'pedestrians' / 'cyclists' / 'other' of a dataset type string."""
+    return CLASS_OF_TYPE.get(str(name).upper(), 'other')
+
+
+def mean_abs_jerk(traj, valid=None, dt: float = DT) -> np.ndarray:
+    """Mean absolute jerk [m/s^3] of trajectories ``traj`` (..., T, 2) sampled every ``dt``.
+
+    Jerk by third finite differences (p[t+3] - 3 p[t+2] + 3 p[t+1] - p[t]) / dt^3 over the windows
+    of 4 consecutive valid points (``valid`` (..., T) bool, default all); the mean of its magnitude.
+    NaN where a trajectory has no such window.
+    """
+    x = np.asarray(traj, np.float64)
+    v = np.ones(x.shape[:-1], bool) if valid is None else np.asarray(valid, bool)
+    if x.shape[-2] < 4:
+        return np.full(x.shape[:-2], np.nan)
+    j = (x[..., 3:, :] - 3 * x[..., 2:-1, :] + 3 * x[..., 1:-2, :] - x[..., :-3, :]) / dt ** 3
+    ok = v[..., 3:] & v[..., 2:-1] & v[..., 1:-2] & v[..., :-3]
+    mag = np.linalg.norm(j, axis=-1)
+    n = ok.sum(axis=-1)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        return np.where(n > 0, (mag * ok).sum(axis=-1) / np.maximum(n, 1), np.nan)
+
+
+def stationary(gt, valid=None, threshold: float = STATIONARY_THRESHOLD):
+    """(mask (M,), stand (M, 2)): agents whose valid true future positions all lie within
+    ``threshold`` of the first valid one (``stand``, where the agent stands)."""
+    gt = np.asarray(gt, np.float64)
+    m, t = gt.shape[:2]
+    valid = np.ones((m, t), bool) if valid is None else np.asarray(valid, bool)
+    has = valid.any(axis=1)
+    first = np.argmax(valid, axis=1)
+    stand = gt[np.arange(m), first]
+    d = np.linalg.norm(gt - stand[:, None], axis=-1)
+    far = (d * valid).max(axis=1) if t else np.zeros(m)
+    return has & (far < threshold), stand
+
+
+def brier_best(probs, best) -> np.ndarray:
+    """Brier score of the best mode per agent: sum_k (p_k - [k == best])^2."""
+    p = np.asarray(probs, np.float64)
+    one = np.zeros_like(p)
+    one[np.arange(len(p)), np.asarray(best, int)] = 1.0
+    return ((p - one) ** 2).sum(axis=1)
+
+
+def reliability(probs, best, bins: int = 10) -> dict:
+    """Reliability table of mode probabilities: over all (agent, mode) pairs, per equal-width
+    probability bin the pair count, mean predicted probability and the frequency of that mode
+    being the best one; ``ece`` = count-weighted mean |frequency - mean probability|."""
+    p = np.asarray(probs, np.float64)
+    hit = np.zeros_like(p, bool)
+    if len(p):
+        hit[np.arange(len(p)), np.asarray(best, int)] = True
+    p, hit = p.ravel(), hit.ravel()
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    idx = np.clip(np.digitize(p, edges[1:-1]), 0, bins - 1)
+    count = np.bincount(idx, minlength=bins)
+    psum = np.bincount(idx, weights=p, minlength=bins)
+    hsum = np.bincount(idx, weights=hit.astype(float), minlength=bins)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        mean_p = np.where(count > 0, psum / np.maximum(count, 1), np.nan)
+        freq = np.where(count > 0, hsum / np.maximum(count, 1), np.nan)
+    tot = int(count.sum())
+    ece = (float(np.nansum(count * np.abs(freq - mean_p)) / tot) if tot else float('nan'))
+    return {'edges': edges.tolist(), 'count': count.astype(int).tolist(),
+            'mean_probability': [None if np.isnan(x) else float(x) for x in mean_p],
+            'frequency_best': [None if np.isnan(x) else float(x) for x in freq], 'ece': ece}
+
+
+#: Per-agent fields kept by :class:`AgentRecords`.
+RECORD_FIELDS = ('ade', 'fde', 'best', 'top', 'jerk_best', 'jerk_true', 'stationary',
+                 'stat_best_fd', 'stat_top_fd', 'brier', 'cls')
+
+
+def agent_records(pred, gt, valid=None, probs=None, classes=None) -> dict:
+    """Per-agent values of M agents (see the module doc): pred (M,K,T,2), gt (M,T,2), valid (M,T),
+    probs (M,K) or None, classes (M,) class names or None ('other')."""
+    pred, gt = np.asarray(pred, np.float64), np.asarray(gt, np.float64)
+    m, k, t, _ = pred.shape
+    valid = np.ones((m, t), bool) if valid is None else np.asarray(valid, bool)
+    ade, fde, best = per_agent_errors(pred, gt, valid)
+    ar = np.arange(m)
+    p = (np.full((m, k), np.nan) if probs is None else np.asarray(probs, np.float64).reshape(m, k))
+    top = np.argmax(np.nan_to_num(p, nan=0.0), axis=1) if m else np.zeros(0, int)
+    still, stand = stationary(gt, valid)
+    end_best = pred[ar, best, -1] if m else np.zeros((0, 2))
+    end_top = pred[ar, top, -1] if m else np.zeros((0, 2))
+    nan = np.full(m, np.nan)
+    cls = (np.full(m, 'other', dtype='<U16') if classes is None
+           else np.asarray([str(c) for c in classes], dtype='<U16').reshape(m))
+    return {'ade': ade, 'fde': fde, 'best': best.astype(int), 'top': top.astype(int),
+            'jerk_best': mean_abs_jerk(pred[ar, best]) if m else nan,
+            'jerk_true': mean_abs_jerk(gt, valid) if m else nan,
+            'stationary': still,
+            'stat_best_fd': np.where(still, np.linalg.norm(end_best - stand, axis=-1), np.nan),
+            'stat_top_fd': np.where(still, np.linalg.norm(end_top - stand, axis=-1), np.nan),
+            'brier': brier_best(np.nan_to_num(p, nan=0.0), best) if probs is not None else nan,
+            'probs': p, 'cls': cls}
+
+
+def _nanmean(x) -> float:
+    x = np.asarray(x, np.float64)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float('nan')
+
+
+def _nanmedian(x) -> float:
+    x = np.asarray(x, np.float64)
+    x = x[np.isfinite(x)]
+    return float(np.median(x)) if x.size else float('nan')
+
+
+class AgentRecords:
+    """Per-agent records over batches (and processes): displacement, smoothness, stationary
+    agents and calibration; ``result()`` summarises all or a subset (e.g. one class)."""
+
+    def __init__(self, miss_threshold: float = MISS_THRESHOLD):
+        self.miss_threshold = miss_threshold
+        self._parts: list[dict] = []
+
+    def update(self, pred, gt, valid=None, probs=None, classes=None) -> None:
+        if len(pred):
+            self._parts.append(agent_records(pred, gt, valid, probs, classes))
+
+    def records(self) -> dict:
+        if not self._parts:
+            return {f: np.zeros(0) for f in RECORD_FIELDS + ('probs',)}
+        out = {f: np.concatenate([p[f] for p in self._parts]) for f in RECORD_FIELDS}
+        kmax = max(p['probs'].shape[1] for p in self._parts)
+        out['probs'] = np.concatenate([np.pad(p['probs'], ((0, 0), (0, kmax - p['probs'].shape[1])),
+                                              constant_values=np.nan) for p in self._parts])
+        return out
+
+    def state(self) -> list[dict]:
+        return list(self._parts)
+
+    def load_state(self, parts: list[dict]) -> None:
+        self._parts = [p for p in parts if len(p['ade'])]
+
+    def result(self, cls: str | None = None, bins: int = 10) -> dict:
+        """Summary of all agents (or of class ``cls``): count, minADE, minFDE, MR, jerk of the best
+        mode and of the truth [m/s^3] and their ratio, stationary count and medians [m], Brier
+        score of the best mode, reliability table."""
+        r = self.records()
+        sel = np.ones(len(r['ade']), bool) if cls is None else r['cls'] == cls
+        n = int(sel.sum())
+        nan = float('nan')
+        jb, jt = _nanmean(r['jerk_best'][sel]), _nanmean(r['jerk_true'][sel])
+        st = sel & r['stationary'].astype(bool)
+        probs = r['probs'][sel]
+        has_p = probs.size and np.isfinite(probs).all()
+        return {
+            'count': n,
+            'minADE': float(r['ade'][sel].mean()) if n else nan,
+            'minFDE': float(r['fde'][sel].mean()) if n else nan,
+            'MR': float((r['fde'][sel] > self.miss_threshold).mean()) if n else nan,
+            'jerk_best_mode': jb, 'jerk_true': jt,
+            'jerk_ratio': jb / jt if jt and np.isfinite(jt) and jt > 0 else nan,
+            'stationary_count': int(st.sum()),
+            'stationary_median_best_fd': _nanmedian(r['stat_best_fd'][st]),
+            'stationary_median_top_fd': _nanmedian(r['stat_top_fd'][st]),
+            'brier_best_mode': _nanmean(r['brier'][sel]),
+            'reliability': (reliability(probs, r['best'][sel].astype(int), bins) if has_p
+                            else None),
+        }
+
+    def per_class(self) -> dict:
+        return {c: self.result(c) for c in CLASSES}

@@ -64,3 +64,38 @@ def plot_scene(batch, b: int, loc: np.ndarray, probs: np.ndarray | None, path: s
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def plot_reliability(curves: dict, path: str | Path, title: str = 'mode probabilities') -> Path:
+    """Reliability plot of mode probabilities: per method (``curves``: {label: the
+    ``metrics.reliability`` dict, or None}), mean predicted probability vs how often that mode
+    was the best one, per probability bin (marker area by pair count); the diagonal is perfect
+    calibration."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(5.5, 5), dpi=110)
+    ax.plot([0, 1], [0, 1], color='0.6', lw=1, ls='--', label='perfect calibration')
+    for label, rel in curves.items():
+        if not rel:
+            continue
+        pts = [(p, f, c) for p, f, c in zip(rel['mean_probability'], rel['frequency_best'],
+                                            rel['count']) if c and p is not None]
+        if not pts:
+            continue
+        p, f, c = (np.asarray(x, float) for x in zip(*pts))
+        line, = ax.plot(p, f, '-', lw=1.2, label=f"{label} (ECE {rel['ece']:.3f})")
+        ax.scatter(p, f, s=10 + 190 * c / c.max(), color=line.get_color(), alpha=0.7, zorder=3)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel('predicted mode probability (bin mean)')
+    ax.set_ylabel('frequency the mode is the best one')
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8, loc='upper left')
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -188,6 +188,9 @@ def scene_to_sample(scene: Scene, cfg: CoPADConfig) -> dict:
         tags = np.concatenate((gv.tag, np.full(len(extra), 'OTHERS'))) if n else np.zeros(0, '<U24')
 
     target, tvalid = _targets(scene, cfg, fut_ts, veh_ids, road_ids)
+    # For the evaluation's drop reasons (copad-eval): each agent's source-side ids ('' = none).
+    meta['vehicle_side_ids'] = dict(zip(ids, veh_ids))
+    meta['roadside_ids'] = dict(zip(ids, road_ids))
     return assemble_sample(
         agent_ids=ids, agent_types=list(types), view_pos=views[0], view_valid=views[1],
         view_heading=views[2], origin=origin, cfg=cfg, lights=lights, lane_vectors=lane_vectors,
