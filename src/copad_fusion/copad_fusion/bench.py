@@ -2,9 +2,13 @@
 
 - :func:`bench_online`: frame time of :class:`OnlineFusion` (``update_roadside`` +
   ``update_vehicle``, validation included) at N vehicle + N roadside tracks, and, as the
-  baseline measured in the same run, ``scipy.optimize.linear_sum_assignment`` alone on the full
-  gated cost matrix of the same frame (all vehicle tracks x all propagated roadside tracks, as a
-  fusion without hysteresis would solve). Medians and 99th percentiles; ratio = median / median.
+  reference measured on the same frame (interleaved frame by frame, the order alternating),
+  the bare assignment a fusion without hysteresis would solve: the full gated cost matrix of
+  the frame (all vehicle tracks x all roadside tracks propagated to the vehicle stamp,
+  ``association.cost_matrix``) and ``scipy.optimize.linear_sum_assignment`` on it. The reference
+  is reported twice: the solver alone (``lsa_*``) and cost-matrix build + solver
+  (``lsa_with_cost_*``); so are the ratios. Medians and 99th percentiles; ratio = median /
+  median.
 - :func:`bench_offline`: :func:`offline.fuse_scene` scenes per second on synthetic scenes
   (:mod:`synthetic`, ~50 agents) and, when a dataset root is given, on its scenes (already read,
   so the reader's time is not counted). Median over repeats.
@@ -65,38 +69,48 @@ def _pct(a, q):
 
 def bench_online(sizes=(16, 64, 128, 256), frames: int = 300, warmup: int = 20, seed: int = 0,
                  config: FusionConfig | None = None) -> dict:
-    """Online frame time vs linear_sum_assignment alone, per track count (see module docstring)."""
+    """Online frame time vs the bare assignment (solver alone, and cost matrix + solver), per
+    track count (see module docstring)."""
     cfg = config or FusionConfig()
     res = {}
+
+    def reference(tv, vb, tr, rb):
+        t0 = time.perf_counter()
+        rp = rb.position[:, :2] + (tv - tr) * rb.velocity
+        cost, _ = cost_matrix(vb.position, rp, vb.obj_type, rb.obj_type, heading_a=vb.heading,
+                              heading_b=rb.heading, config=cfg)
+        t1 = time.perf_counter()
+        linear_sum_assignment(cost)
+        return t1 - t0, time.perf_counter() - t1
+
     for n in sizes:
         data = synthetic_frames(n, frames + warmup, seed)
         fusion = OnlineFusion(cfg)
         t_frame, t_lsa, t_cost = [], [], []
         gc.collect()
         for i, (tv, vb, tr, rb) in enumerate(data):
+            if i % 2:                                   # reference first on odd frames
+                tc, tl = reference(tv, vb, tr, rb)
             t0 = time.perf_counter()
             fusion.update_roadside(tr, rb)
             fusion.update_vehicle(tv, vb)
             t1 = time.perf_counter()
-            # Baseline: the full frame's gated cost matrix (propagated roadside positions).
-            rp = rb.position[:, :2] + (tv - tr) * rb.velocity
-            t2 = time.perf_counter()
-            cost, _ = cost_matrix(vb.position, rp, vb.obj_type, rb.obj_type, heading_a=vb.heading,
-                                  heading_b=rb.heading, config=cfg)
-            t3 = time.perf_counter()
-            linear_sum_assignment(cost)
-            t4 = time.perf_counter()
+            if not i % 2:
+                tc, tl = reference(tv, vb, tr, rb)
             if i >= warmup:
                 t_frame.append(t1 - t0)
-                t_cost.append(t3 - t2)
-                t_lsa.append(t4 - t3)
+                t_cost.append(tc)
+                t_lsa.append(tl)
+        both = np.asarray(t_cost) + np.asarray(t_lsa)
         res[str(n)] = {
             'tracks_per_source': n,
             'frame_ms_p50': _pct(t_frame, 50), 'frame_ms_p99': _pct(t_frame, 99),
             'lsa_ms_p50': _pct(t_lsa, 50), 'lsa_ms_p99': _pct(t_lsa, 99),
-            'cost_matrix_ms_p50': _pct(t_cost, 50),
+            'cost_matrix_ms_p50': _pct(t_cost, 50), 'cost_matrix_ms_p99': _pct(t_cost, 99),
+            'lsa_with_cost_ms_p50': _pct(both, 50), 'lsa_with_cost_ms_p99': _pct(both, 99),
             'ratio_frame_to_lsa_p50': float(np.median(t_frame) / np.median(t_lsa)),
-            'frames': len(t_frame),
+            'ratio_frame_to_lsa_with_cost_p50': float(np.median(t_frame) / np.median(both)),
+            'frames': len(t_frame), 'warmup': warmup, 'interleaved': True,
         }
     return res
 

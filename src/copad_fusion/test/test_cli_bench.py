@@ -38,5 +38,11 @@ def test_bench_functions_return_ratios():
     for r in on.values():
         assert r['frame_ms_p50'] > 0 and r['lsa_ms_p50'] > 0
         assert r['ratio_frame_to_lsa_p50'] == pytest.approx(r['frame_ms_p50'] / r['lsa_ms_p50'], rel=0.3)
+        # The reference with the cost-matrix build is reported beside the solver alone.
+        assert r['lsa_with_cost_ms_p50'] >= r['lsa_ms_p50'] and r['cost_matrix_ms_p50'] > 0
+        assert r['ratio_frame_to_lsa_with_cost_p50'] == pytest.approx(
+            r['frame_ms_p50'] / r['lsa_with_cost_ms_p50'], rel=0.3)
+        assert r['ratio_frame_to_lsa_with_cost_p50'] <= r['ratio_frame_to_lsa_p50']
+        assert r['interleaved'] is True and r['frames'] == 15
     off = bench.bench_offline(n_scenes=2, repeats=1)
     assert off['synthetic']['scenes_per_s'] > 0

@@ -1,0 +1,73 @@
+"""The predictor benchmarks at tiny sizes: what they time and the keys they report (no timing
+assertions)."""
+import pytest
+
+from copad_predictor import bench
+from copad_predictor.config import tiny_config
+
+
+def test_live_stream_is_consecutive_frames_inside_the_map():
+    frames, hd_map, lights = bench.live_stream(5, 120)
+    assert len(frames) == 120 and all(len(f) == 5 for f in frames)
+    assert frames[1].stamp_ns - frames[0].stamp_ns == 100_000_000
+    assert len(hd_map.lanes) == 20 and len(lights) == 4
+
+
+def test_time_model_work_interleaves_forecasters_on_the_node_path(tmp_path):
+    cfg = tiny_config()
+    f1 = bench.make_forecaster(cfg, threads=1, workdir=str(tmp_path))
+    f2 = bench.make_forecaster(cfg, threads=1, workdir=str(tmp_path))
+    r = bench.time_model_work({'a': f1, 'b': f2}, agents=6, frames=4, warmup=1)
+    assert set(r['arms']) == {'a', 'b'} and r['interleaved'] is True
+    for arm in r['arms'].values():
+        assert arm['n'] == 4 and arm['p50_ms'] > 0
+        assert arm['cpu_p50_ms'] is not None            # 1 thread: CPU time means work
+        assert arm['model'].startswith('copad:')
+    assert r['preprocess']['n'] == 4 and 'build_inputs_from_histories' in r['preprocess']['what']
+    assert r['lane_vectors'] > 0 and 'b' in r['ratio_p50_to_a']
+
+
+def test_cpu_time_is_not_reported_for_spinning_threads(monkeypatch):
+    monkeypatch.delenv('OMP_WAIT_POLICY', raising=False)
+    monkeypatch.setattr(bench.torch, 'get_num_threads', lambda: 2)
+    assert bench.cpu_time_means_work()[0] is False
+    monkeypatch.setenv('OMP_WAIT_POLICY', 'passive')
+    assert bench.cpu_time_means_work()[0] is True
+
+
+def test_bench_streaming_works_with_and_without_the_streaming_option(tmp_path):
+    r = bench.bench_streaming(tiny_config(), agents=(4,), threads=1, frames=2, warmup=1)
+    assert r['streaming_supported'] == bench.streaming_supported()
+    res = r['results'][0]
+    if r['streaming_supported']:
+        assert set(res['arms']) == {'full', 'streaming'} and res['ratio_full_to_streaming_p50'] > 0
+    else:
+        assert set(res['arms']) == {'full'}
+
+
+def test_forward_interleaved_reports_ratios():
+    cfg = tiny_config()
+    r = bench.bench_forward_interleaved({'a': cfg, 'b': cfg}, agents=(4,), lanes=40, threads=1,
+                                        repeats=2, warmup=1)
+    res = r['results'][0]
+    assert r['interleaved'] is True and r['repeats'] == 2
+    assert res['arms']['a']['n'] == 2 and res['ratio_p50_to_a']['b'] > 0
+    assert len(r['load_average_start']) == 3 and len(r['load_average_end']) == 3
+
+
+def test_preprocess_times_the_node_path_and_the_offline_one():
+    r = bench.bench_preprocess(tiny_config(), scenes=2, agents=5, live_agents=(6,), live_frames=2)
+    assert r['live']['6']['n'] == 2 and r['live']['6']['lane_vectors'] > 0
+    assert r['offline']['kf']['mean_ms'] > 0 and r['kf'] == r['offline']['kf']
+
+
+@pytest.mark.slow
+def test_bench_threads_tiny():
+    r = bench.bench_threads(tiny_config(), agents=4, block=1, rounds=1, warmup=1, threads=(1, 2),
+                            policies=('', 'PASSIVE'), contention=(False, True))
+    assert len(r['cells']) == 8
+    for c in r['cells']:
+        assert c['n'] == 1
+        spins = c['threads'] > 1 and c['omp_wait_policy'] != 'PASSIVE'
+        assert (c['cpu_p50_ms'] is None) == spins
+    assert '| 1 busy-loop hog | 2 | PASSIVE |' in bench.threads_markdown(r)
