@@ -166,6 +166,27 @@ class CapsConfig:
 
     max_tracks_per_frame: int = 512    # tracks beyond this are dropped (truncated), reported
     max_fused_tracks: int = 1024       # output cap of the online core
+    #: Coasting tracks kept by the online core (the most recently seen first); bounds its state
+    #: under id churn with frozen or repeated stamps (where max_coast never expires).
+    max_coasting_tracks: int = 1024
+    #: |x|, |y|, |z| beyond this are not a position on Earth's surface in any projected frame [m]:
+    #: dropped (``position_out_of_range``). Finite huge values (1e39) never reach the filter.
+    max_abs_position: float = 1.0e8
+    #: Speeds beyond this [m/s] are not measurements: the velocity is treated as unknown
+    #: (``velocity_out_of_range``, repaired like a NaN velocity).
+    max_abs_velocity: float = 300.0
+    #: Covariance diagonal entries beyond this [m^2 or m^2/s^2] make the covariance unknown
+    #: (``bad_covariance``); so do non-finite, asymmetric or non-PSD matrices.
+    max_variance: float = 1.0e6
+    #: TrackArray messages claiming more tracks than this are dropped before anything is
+    #: allocated (``too_many_tracks``).
+    max_message_tracks: int = 65536
+    #: LaneMap caps, checked on the serialized bytes before anything is allocated
+    #: (``bad_map``): lanes, points per lane, points in all, bytes of one string.
+    max_map_lanes: int = 100000
+    max_lane_points: int = 10000
+    max_map_points: int = 2000000
+    max_string_length: int = 256
 
 
 @dataclass
@@ -245,7 +266,17 @@ class FusionConfig:
                 'for the meaning of each name.\n' + body)
 
     def validate(self) -> None:
-        """Raise ValueError on values that cannot work."""
+        """Raise :class:`ConfigError` (a ValueError naming the parameter and its range) on values
+        that cannot work: every number must be finite and inside :data:`RANGES`."""
+        for name, value in self.to_ros_params().items():
+            check_range(name, value)
+        for t in ('unknown', 'vehicle', 'bicycle', 'pedestrian', 'unknown_unmovable'):
+            lim = self.plausibility.limits(t)
+            for dim in ('length', 'width', 'height'):
+                if getattr(lim, 'default_' + dim) > getattr(lim, 'max_' + dim):
+                    raise ConfigError(f'plausibility.{t}.default_{dim}', getattr(lim, 'default_' + dim),
+                                      f'must be <= plausibility.{t}.max_{dim} '
+                                      f'({getattr(lim, "max_" + dim)})')
         if self.cost.metric not in ('euclidean', 'mahalanobis'):
             raise ValueError(f"cost.metric must be 'euclidean' or 'mahalanobis', got {self.cost.metric!r}")
         if self.offline.anchor_mode not in ('scene', 'scene_strict', 'overlap'):
@@ -260,6 +291,88 @@ class FusionConfig:
         for src in (self.noise.vehicle, self.noise.roadside):
             if src.position_std <= 0 or src.velocity_std <= 0:
                 raise ValueError('noise standard deviations must be positive')
+
+
+class ConfigError(ValueError):
+    """A parameter value that cannot work; ``str()`` is one line naming it and its range."""
+
+    def __init__(self, name: str, value, reason: str):
+        self.name, self.value, self.reason = name, value, reason
+        super().__init__(f'parameter {name} = {value!r} refused: {reason}')
+
+
+# Allowed values of every numeric parameter: (low, high, low_open, unit). Finite always.
+_POS = (0.0, 1000.0, True, '')
+_CLASS = {'max_speed': (0.0, 1000.0, True, 'm/s'), 'max_accel': (0.0, 1000.0, True, 'm/s^2'),
+          **{f'{k}_{d}': (0.0, 1000.0, True, 'm') for k in ('max', 'default')
+             for d in ('length', 'width', 'height')}}
+RANGES: dict[str, tuple] = {
+    'gate.max_distance': (0.0, 1000.0, True, 'm'),
+    'gate.max_mahalanobis': (0.0, 1000.0, True, ''),
+    'gate.max_heading_diff': (0.0, math.pi / 2, False, 'rad'),
+    'gate.heading_min_speed': (0.0, 100.0, False, 'm/s'),
+    'cost.heading_weight': (0.0, 1000.0, False, '/rad'),
+    'cost.infeasible': (1.0, 1.0e15, False, ''),
+    **{f'noise.{s}.{k}': (0.0, 100.0, True, u) for s in ('vehicle', 'roadside')
+       for k, u in (('position_std', 'm'), ('velocity_std', 'm/s'))},
+    'noise.process_accel_std': (0.0, 100.0, True, 'm/s^2'),
+    'noise.initial_velocity_std': (0.0, 1000.0, True, 'm/s'),
+    'offline.history_steps': (1, 100000, False, 'steps'),
+    'online.max_roadside_age': (0.0, 60.0, False, 's'),
+    'online.keep_gate_factor': (1.0, 100.0, False, ''),
+    'online.max_coast': (0.0, 600.0, False, 's'),
+    'online.vehicle_silent_after': (0.0, 3600.0, True, 's'),
+    'online.roadside_silent_after': (0.0, 3600.0, True, 's'),
+    'online.backward_tolerance': (0.0, 3600.0, False, 's'),
+    'online.min_speed_for_unflip': (0.0, 100.0, False, 'm/s'),
+    **{f'plausibility.{c}.{k}': v for c in ('unknown', 'vehicle', 'bicycle', 'pedestrian',
+                                            'unknown_unmovable') for k, v in _CLASS.items()},
+    'plausibility.teleport_margin': (0.0, 1.0e4, False, 'm'),
+    'plausibility.velocity_margin': (0.0, 1.0e4, False, 'm/s'),
+    'plausibility.max_compare_dt': (0.0, 3600.0, False, 's'),
+    'plausibility.map_margin': (0.0, 1.0e5, False, 'm'),
+    'caps.max_tracks_per_frame': (1, 100000, False, 'tracks'),
+    'caps.max_fused_tracks': (1, 100000, False, 'tracks'),
+    'caps.max_coasting_tracks': (0, 100000, False, 'tracks'),
+    'caps.max_abs_position': (1.0, 1.0e12, False, 'm'),
+    'caps.max_abs_velocity': (1.0, 1.0e5, False, 'm/s'),
+    'caps.max_variance': (1.0, 1.0e12, False, ''),
+    'caps.max_message_tracks': (1, 10**7, False, 'tracks'),
+    'caps.max_map_lanes': (1, 10**7, False, 'lanes'),
+    'caps.max_lane_points': (2, 10**7, False, 'points'),
+    'caps.max_map_points': (2, 10**8, False, 'points'),
+    'caps.max_string_length': (1, 10**6, False, 'bytes'),
+}
+#: String parameters that must not be empty (with their maximum length).
+NONEMPTY = {'offline.roadside_id_prefix': 32, 'cost.metric': 32, 'offline.anchor_mode': 32}
+
+
+def range_text(name: str) -> str:
+    lo, hi, lo_open, unit = RANGES[name]
+    return f'{"(" if lo_open else "["}{lo:g}, {hi:g}]{" " + unit if unit else ""}'
+
+
+def check_range(name: str, value, ranges: dict | None = None) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is a finite number inside ``ranges[name]``
+    (default :data:`RANGES`), or a non-empty string for :data:`NONEMPTY` names. Booleans and
+    names without a range pass."""
+    ranges = RANGES if ranges is None else ranges
+    if isinstance(value, bool):
+        return
+    if isinstance(value, str):
+        if name in NONEMPTY and not (0 < len(value) <= NONEMPTY[name]):
+            raise ConfigError(name, value, f'must be a non-empty string of at most '
+                                           f'{NONEMPTY[name]} characters')
+        return
+    if name not in ranges:
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(name, value, 'must be finite')
+        return
+    lo, hi, lo_open, unit = ranges[name]
+    text = f'{"(" if lo_open else "["}{lo:g}, {hi:g}]{" " + unit if unit else ""}'
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or \
+            not ((lo < value) if lo_open else (lo <= value)) or value > hi:
+        raise ConfigError(name, value, f'must be a finite number in {text}')
 
 
 def _build(cls, data: dict, prefix: str):

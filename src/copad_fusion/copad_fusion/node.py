@@ -18,13 +18,15 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from copad_fusion.config import FusionConfig
+from copad_fusion.config import ConfigError, FusionConfig, check_range
 from copad_fusion.online import FusedFrame, OnlineFusion
 from copad_fusion.tracks import TrackBatch
 from copad_msgs.msg import LaneMap, TrackArray
 from copad_msgs_py import convert
 from copad_msgs_py.arrays import NO_TRACK, TrackArrays
+from copad_msgs_py.cdr_read import Limits, decode_track_array, encode_track_array, scan_lane_map
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.errors import MessageConversionError, StartupError
 from copad_msgs_py.spin import run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
@@ -35,6 +37,51 @@ TRACKS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
 NS = 1e9
+#: The node's own parameters: (low, high, low_open, unit), checked at start-up and on every set.
+NODE_RANGES = {'max_vehicle_rate_hz': (1.0, 10000.0, False, 'Hz'),
+               'max_future_stamp_s': (0.0, 1.0e6, True, 's'),
+               'diagnostics_period_s': (0.01, 3600.0, False, 's')}
+MAX_FRAME_ID = 256
+
+
+def check_frame_id(value) -> None:
+    """Raise ConfigError unless ``value`` is a usable frame name (non-empty, printable, short)."""
+    if not isinstance(value, str) or not value or len(value) > MAX_FRAME_ID \
+            or not value.isprintable() or value.strip() != value:
+        raise ConfigError('frame_id', value if not isinstance(value, str) else value[:64],
+                          f'must be a non-empty printable frame name of at most {MAX_FRAME_ID} '
+                          'characters without surrounding spaces')
+
+
+def check_node_param(name: str, value) -> None:
+    if name == 'frame_id':
+        check_frame_id(value)
+    elif name in NODE_RANGES:
+        check_range(name, value, NODE_RANGES)
+
+
+def short(text: str, n: int = 64) -> str:
+    """A string from the network as it may appear in a log line or /diagnostics."""
+    text = str(text)
+    return repr(text) if len(text) <= n else repr(text[:n]) + f'... ({len(text)} chars)'
+
+
+def output_problems(a: TrackArrays) -> np.ndarray:
+    """(M,) bool: tracks that must not be published (a non-finite number anywhere, or a
+    covariance that is not symmetric positive semi-definite)."""
+    m = len(a)
+    if m == 0:
+        return np.zeros(0, bool)
+    with np.errstate(invalid='ignore', over='ignore'):
+        bad = ~(np.isfinite(a.position).all(1) & np.isfinite(a.heading) & np.isfinite(a.velocity).all(1)
+                & np.isfinite(a.size).all(1) & np.isfinite(a.covariance.reshape(m, 16)).all(1))
+        c = np.where(bad[:, None, None], 0.0, a.covariance)
+        bad |= ~(np.abs(c - np.swapaxes(c, 1, 2)) <= 1e-9 * (1.0 + np.abs(c))).all(axis=(1, 2))
+        known = c.reshape(m, 16).any(axis=1) & ~bad
+        if known.any():
+            ev = np.linalg.eigvalsh(0.5 * (c[known] + np.swapaxes(c[known], 1, 2)))
+            bad[np.flatnonzero(known)] |= ~(ev[:, 0] >= -1e-9 * (1.0 + np.abs(ev[:, -1])))
+    return bad
 
 
 def to_batch(a: TrackArrays) -> TrackBatch:
@@ -59,26 +106,34 @@ def from_frame(frame: FusedFrame, stamp_ns: int, frame_id: str) -> TrackArrays:
 
 
 class FusionNode(Node):
+    NODE_NAME = 'copad_fusion'
 
     def __init__(self, **kwargs):
         super().__init__('copad_fusion', **kwargs)
         defaults = FusionConfig().to_ros_params()   # overridden by --params-file fusion.yaml
+        from copad_fusion.config import RANGES, range_text
         values = {}
+        p = self._declare
         for name, default in defaults.items():
-            values[name] = self.declare_parameter(
-                name, default, ParameterDescriptor(description=f'FusionConfig.{name}',
-                                                   read_only=True)).value
-        self.config = FusionConfig.from_ros_params(values)
-        p = self.declare_parameter
-        self.frame_id = p('frame_id', 'map', ParameterDescriptor(
-            description='world frame expected on input and used on output')).value
-        self.max_rate_hz = p('max_vehicle_rate_hz', 50.0, ParameterDescriptor(
-            description='flood guard: vehicle frames beyond this many per second are dropped')).value
-        self.max_future_s = p('max_future_stamp_s', 5.0, ParameterDescriptor(
-            description='a frame this far ahead of the stream is dropped unless the next one '
-                        'confirms the jump [s]', read_only=True)).value
-        period = p('diagnostics_period_s', 1.0, ParameterDescriptor(
-            description='diagnostics period [s]', read_only=True)).value
+            rng = f' in {range_text(name)}' if name in RANGES else ''
+            values[name] = p(name, default, f'FusionConfig.{name}{rng}', read_only=True)
+        try:
+            self.config = FusionConfig.from_ros_params(values)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StartupError(str(exc).strip('"')) from None
+        self.frame_id = p('frame_id', 'map', 'world frame expected on input and used on output '
+                          f'(non-empty, at most {MAX_FRAME_ID} characters)')
+        self.max_rate_hz = p('max_vehicle_rate_hz', 50.0, 'flood guard: vehicle frames beyond '
+                             'this many per second are dropped [Hz], in [1, 10000]')
+        self.max_future_s = p('max_future_stamp_s', 5.0, 'a frame this far ahead of the stream '
+                              'is dropped unless the next one confirms the jump [s], in (0, 1e6]',
+                              read_only=True)
+        period = p('diagnostics_period_s', 1.0, 'diagnostics period [s], in [0.01, 3600]',
+                   read_only=True)
+        caps = self.config.caps
+        self.limits = Limits(max_tracks=caps.max_message_tracks, max_lanes=caps.max_map_lanes,
+                             max_lane_points=caps.max_lane_points, max_points=caps.max_map_points,
+                             max_string=caps.max_string_length)
         self.add_on_set_parameters_callback(self._on_set)
 
         self.fusion = OnlineFusion(self.config)
@@ -96,10 +151,13 @@ class FusionNode(Node):
 
         self.pub = self.create_publisher(TrackArray, 'v2x/fused/tracks', TRACKS_QOS)
         self.diag = DiagnosticsPublisher(self)
-        self.create_subscription(TrackArray, 'v2x/vehicle/tracks', self._on_vehicle, TRACKS_QOS)
+        # Raw subscriptions: every length a message claims is checked on its bytes
+        # (copad_msgs_py.cdr_read) before anything is allocated; no message objects are built.
+        self.create_subscription(TrackArray, 'v2x/vehicle/tracks', self._on_vehicle, TRACKS_QOS,
+                                 raw=True)
         self.create_subscription(TrackArray, 'v2x/infrastructure/tracks', self._on_roadside,
-                                 TRACKS_QOS)
-        self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS)
+                                 TRACKS_QOS, raw=True)
+        self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS, raw=True)
         self.create_timer(period, self._publish_diagnostics)
         self.get_logger().info(
             f'fusing {self.resolve_topic_name("v2x/vehicle/tracks")} + '
@@ -107,10 +165,31 @@ class FusionNode(Node):
             f'{self.resolve_topic_name("v2x/fused/tracks")} (gate {self.config.gate.max_distance} m, '
             f'max roadside age {self.config.online.max_roadside_age} s)')
 
+    def _declare(self, name: str, default, description: str, read_only: bool = False):
+        """Declare one parameter; a value that cannot work stops the start with one line."""
+        try:
+            value = self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=read_only)).value
+            check_node_param(name, value)
+        except ConfigError as exc:
+            raise StartupError(str(exc)) from None
+        except Exception as exc:  # noqa: BLE001 - rclpy type errors: one line, no traceback
+            raise StartupError(f'parameter {name}: {type(exc).__name__}: {exc}') from None
+        return value
+
     def _on_set(self, params):
+        """Parameters set over the network: all checked first, applied only if all are valid."""
+        for prm in params:
+            try:
+                check_node_param(prm.name, prm.value)
+            except ConfigError as exc:
+                self.reasons['parameter_refused'] = self.reasons.get('parameter_refused', 0) + 1
+                self.last_problem = str(exc)
+                self.get_logger().warn(str(exc))
+                return SetParametersResult(successful=False, reason=str(exc))
         for prm in params:
             if prm.name == 'max_vehicle_rate_hz':
-                self.max_rate_hz = prm.value
+                self.max_rate_hz = float(prm.value)
             elif prm.name == 'frame_id':
                 self.frame_id = prm.value
         return SetParametersResult(successful=True)
@@ -132,15 +211,26 @@ class FusionNode(Node):
         return frames
 
     def _convert(self, msg, source: str) -> TrackArrays | None:
+        """Serialized TrackArray (bytes; a message object also works) -> TrackArrays, or None."""
         try:
-            a = convert.track_array_to_arrays(msg, strict=False)
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                a = decode_track_array(msg, self.limits)
+            else:
+                a = convert.track_array_to_arrays(msg, strict=False)
+        except MessageConversionError as exc:
+            self.counts['dropped_messages'] += 1
+            reason = 'too_many_tracks' if exc.field == 'tracks' and 'allowed' in exc.reason \
+                else 'string_too_long' if 'string of' in exc.reason else 'malformed'
+            self._problem(f'{source}: dropped message: {exc}', reason)
+            return None
         except Exception as exc:  # noqa: BLE001 - a malformed message must not stop the node
             self.counts['dropped_messages'] += 1
-            self._problem(f'{source}: dropped malformed message: {exc}', 'malformed')
+            self._problem(f'{source}: dropped malformed message: {type(exc).__name__}: '
+                          f'{short(exc, 200)}', 'malformed')
             return None
         if a.frame_id != self.frame_id:
             self.counts['dropped_messages'] += 1
-            self._problem(f'{source}: dropped message in frame {a.frame_id!r} (expected '
+            self._problem(f'{source}: dropped message in frame {short(a.frame_id)} (expected '
                           f'{self.frame_id!r})', 'wrong_frame_id')
             return None
         return a
@@ -214,10 +304,23 @@ class FusionNode(Node):
             self.get_logger().info('vehicle stamps went backwards: fusion state reset')
         self._publish(frame, a.stamp_ns, received)
 
+    def _checked(self, a: TrackArrays) -> TrackArrays:
+        """The output check: tracks with a non-finite number or a covariance that is not PSD
+        are not published (counted as ``output_invalid``; the input checks should make this
+        impossible, this makes the invariant hold by construction)."""
+        bad = output_problems(a)
+        if bad.any():
+            self.counts['dropped_tracks'] += int(bad.sum())
+            self.reasons['output_invalid'] = self.reasons.get('output_invalid', 0) + int(bad.sum())
+            self._problem(f'output: {int(bad.sum())} fused track(s) with a non-finite value or a '
+                          'covariance that is not PSD were not published', 'output_invalid_frames')
+            a = a.take(~bad)
+        return a
+
     def _publish(self, frame: FusedFrame, stamp_ns: int, received: int) -> None:
         self.counts['truncated'] += frame.n_truncated
-        self.pub.publish(convert.arrays_to_track_array(from_frame(frame, stamp_ns, self.frame_id),
-                                                       strict=False))
+        self.pub.publish(encode_track_array(self._checked(from_frame(frame, stamp_ns,
+                                                                     self.frame_id))))
         self.latency.add((time.monotonic_ns() - received) / NS)
         self.counts['fused_frames'] += 1
         if frame.has_vehicle.any():
@@ -229,20 +332,34 @@ class FusionNode(Node):
         out = a.take(np.arange(len(a)))
         out.vehicle_track_id[:] = a.id
         out.roadside_track_id[:] = NO_TRACK
-        self.pub.publish(convert.arrays_to_track_array(out, strict=False))
+        out.frame_id = self.frame_id
+        self.pub.publish(encode_track_array(self._checked(out)))
         self.latency.add((time.monotonic_ns() - received) / NS)
         self.counts['fused_frames'] += 1
 
-    def _on_map(self, msg: LaneMap) -> None:
+    def _on_map(self, msg) -> None:
+        """Only the map's bounding box is used (plausibility of roadside positions): it is read
+        from the serialized bytes, every claimed length checked first; the map is not built."""
         try:
-            from copad_dataset.scene import HDMap
-
-            from copad_fusion.validation import map_bounds
-            lanes = convert.lane_map_to_lanes(msg)
-            hd_map = HDMap(map_id=msg.map_id, lanes={lane.lane_id: lane for lane in lanes})
-            self.fusion.bounds = map_bounds(hd_map, self.config.plausibility.map_margin)
+            if not isinstance(msg, (bytes, bytearray, memoryview)):
+                from rclpy.serialization import serialize_message
+                msg = serialize_message(msg)
+            scan = scan_lane_map(msg, self.limits)
+            pts = scan.points
+            if len(pts) == 0:
+                self.fusion.bounds = None
+                return
+            with np.errstate(invalid='ignore'):
+                ok = np.isfinite(pts).all() and np.abs(pts).max() <= self.config.caps.max_abs_position
+            if not ok:
+                raise MessageConversionError('lanes[].centerline', 'a point is not finite or '
+                                             'beyond caps.max_abs_position')
+            margin = self.config.plausibility.map_margin
+            self.fusion.bounds = np.concatenate([pts.min(axis=0) - margin, pts.max(axis=0) + margin])
+            self.get_logger().info(f'map {short(scan.map_id)}: {scan.n_lanes} lanes, '
+                                   f'{len(pts)} points')
         except Exception as exc:  # noqa: BLE001
-            self._problem(f'ignored map message: {exc}', 'bad_map')
+            self._problem(f'ignored map message: {short(exc, 200)}', 'bad_map')
 
     # ----------------------------------------------------------------- diagnostics
     def _publish_diagnostics(self) -> None:

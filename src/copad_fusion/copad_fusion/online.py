@@ -365,8 +365,15 @@ class OnlineFusion:
                 out.take(sl), src[sl], vid[sl], has_v[sl], rid[sl], has_r[sl], fid[sl], born[sl],
                 cov[sl])
 
-        # --- 5. state for the next frame: the output tracks, then the coasting ones
+        # --- 5. state for the next frame: the output tracks, then the coasting ones (at most
+        # caps.max_coasting_tracks, the most recently seen first: with repeated or frozen stamps
+        # max_coast never expires, and churning ids would otherwise grow the state without bound)
         c = np.flatnonzero(coast)
+        n_cap = cfg.caps.max_coasting_tracks
+        if len(c) > n_cap:
+            c = c[np.argsort(-self._seen[c], kind='stable')]
+            deaths = np.concatenate([deaths, self._fid[c[n_cap:]]])
+            c = np.sort(c[:n_cap])
         self._fid = np.concatenate([fid, self._fid[c]])
         self._vid = np.concatenate([vid, self._vid[c]])
         self._hv = np.concatenate([has_v, self._hv[c]])

@@ -4,13 +4,18 @@ Every problem is counted by reason, either ``dropped`` (the track is removed) or
 (a field is replaced by a safe value); the node publishes the counts in /diagnostics.
 
 Checks on every source:
-- ``nonfinite_position`` (x or y NaN/inf): dropped. ``nonfinite_z``: z set to 0 (repaired).
+- ``nonfinite_position`` (x or y NaN/inf): dropped. ``position_out_of_range`` (finite but
+  |x| or |y| > ``caps.max_abs_position``, e.g. 1e39): dropped. ``nonfinite_z`` (z not finite or
+  beyond that bound): z set to 0 (repaired).
 - ``bad_type`` / ``bad_sub_type`` / ``bad_tag``: codes out of range set to UNKNOWN / OTHERS.
-- ``nonfinite_velocity``: velocity set to 0 and its variance to ``_UNKNOWN_VEL_VAR`` (repaired).
-- ``nonfinite_heading``: heading from the velocity direction, else 0 (repaired); finite headings
-  are wrapped to [-pi, pi) without counting.
+- ``nonfinite_velocity``: velocity set to 0 and its variance to ``_UNKNOWN_VEL_VAR`` (repaired);
+  ``velocity_out_of_range`` (a component beyond ``caps.max_abs_velocity``): the same repair on
+  trusted input, dropped as ``overspeed`` on untrusted input.
+- ``nonfinite_heading`` (or |heading| > 100 rad): heading from the velocity direction, else 0
+  (repaired); other headings are wrapped to [-pi, pi) without counting.
 - ``bad_size``: non-finite, <= 0 or beyond the class limits -> the class's default box (repaired).
-- ``bad_covariance``: non-finite, negative variance or |cov_ij| > sqrt(var_i var_j) -> all zeros
+- ``bad_covariance``: non-finite, asymmetric, negative variance, a variance beyond
+  ``caps.max_variance``, |cov_ij| > sqrt(var_i var_j) or not positive semi-definite -> all zeros
   (= unknown, the configured noise is used; repaired). Symmetrised otherwise.
 - ``duplicate_id``: the second and later tracks of an id in the frame are dropped.
 - ``truncated``: tracks beyond ``caps.max_tracks_per_frame`` are dropped (input order kept).
@@ -34,11 +39,12 @@ from .config import FusionConfig
 from .tracks import TAG_AGENT, TrackBatch
 
 _UNKNOWN_VEL_VAR = 1.0e4          # [m^2/s^2] "velocity unknown"
+_MAX_ABS_HEADING = 100.0          # [rad] beyond this a heading is treated as not finite
 _FIELDS = tuple(f.name for f in fields(TrackBatch))
-DROP_REASONS = ('nonfinite_position', 'duplicate_id', 'truncated', 'overspeed', 'outside_map',
+DROP_REASONS = ('nonfinite_position', 'position_out_of_range', 'duplicate_id', 'truncated', 'overspeed', 'outside_map',
                 'teleport', 'overaccel')
 REPAIR_REASONS = ('nonfinite_z', 'bad_type', 'bad_sub_type', 'bad_tag', 'nonfinite_velocity',
-                  'nonfinite_heading', 'bad_size', 'bad_covariance')
+                  'velocity_out_of_range', 'nonfinite_heading', 'bad_size', 'bad_covariance')
 
 
 @dataclass
@@ -134,11 +140,17 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
         rep.repaired[reason] += int((mask & keep).sum())
 
     # --- fields
+    caps = cfg.caps
+    check = cfg.plausibility.check_roadside if source == 'roadside' else \
+        cfg.plausibility.check_vehicle
     pos = b.position
-    fin = np.isfinite(pos)
-    if not fin.all():
+    with np.errstate(invalid='ignore'):
+        fin = np.isfinite(pos)
+        big = fin & (np.abs(pos) > caps.max_abs_position)
+    if not fin.all() or big.any():
         drop('nonfinite_position', ~fin[:, :2].all(axis=1))
-        bad = ~fin[:, 2]
+        drop('position_out_of_range', big[:, :2].any(axis=1))
+        bad = ~fin[:, 2] | big[:, 2]
         if bad.any():
             b.position = pos = pos.copy()
             pos[bad, 2] = 0.0
@@ -157,13 +169,19 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
         b.agent_index = np.where(bad, 0, b.agent_index).astype(np.uint8)
         count('bad_tag', bad)
     bad_v = None
-    fin = np.isfinite(b.velocity)
-    if not fin.all():
-        bad_v = ~fin.all(axis=1)
+    with np.errstate(invalid='ignore'):
+        fin = np.isfinite(b.velocity).all(axis=1)
+        huge = fin & (np.abs(b.velocity) > caps.max_abs_velocity).any(axis=1)
+    if check:                       # untrusted: an absurd speed is a reason to drop, not repair
+        drop('overspeed', huge)
+        huge = np.zeros(m, bool)
+    if not fin.all() or huge.any():
+        bad_v = ~fin | huge
         b.velocity = np.where(bad_v[:, None], 0.0, b.velocity)
     h = b.heading
-    if not np.isfinite(h).all():
-        bad = ~np.isfinite(h)
+    with np.errstate(invalid='ignore'):
+        bad = ~(np.abs(h) <= _MAX_ABS_HEADING)                              # NaN, inf, 1e308
+    if bad.any():
         v = b.velocity
         fast = np.hypot(v[:, 0], v[:, 1]) > 0.5
         h = np.where(bad, np.where(fast, np.arctan2(v[:, 1], v[:, 0]), 0.0), h)
@@ -183,16 +201,25 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
     if c.any():
         flat = c.reshape(m, 16)
         known = flat.any(axis=1)
-        with np.errstate(invalid='ignore'):
+        with np.errstate(invalid='ignore', over='ignore'):
             d = flat[:, ::5]                                                 # (M, 4) diagonal
             ct = np.swapaxes(c, 1, 2)
             sym = np.abs(c - ct) <= 1e-6 * (1.0 + np.abs(c))
             bound = np.sqrt(np.abs(d[:, :, None] * d[:, None, :])) * (1 + 1e-9) + 1e-12
-            good = (d >= 0).all(axis=1) & (sym & (np.abs(c) <= bound)).all(axis=(1, 2))
+            good = ((d >= 0).all(axis=1) & (d <= caps.max_variance).all(axis=1)
+                    & (sym & (np.abs(c) <= bound)).all(axis=(1, 2)))
+        good &= known
+        if good.any():                   # positive semi-definite (the bounds above are not enough)
+            g = np.flatnonzero(good)
+            cs = 0.5 * (c[g] + ct[g])
+            ev = np.linalg.eigvalsh(cs)
+            good[g] = ev[:, 0] >= -1e-9 * (1.0 + ev[:, -1])
         good |= ~known
         b.covariance = np.where(good[:, None, None], 0.5 * (c + ct), 0.0)
         count('bad_covariance', ~good)
     if bad_v is not None:           # velocity unknown: keep position noise, huge velocity variance
+        count('nonfinite_velocity', bad_v & ~fin)
+        count('velocity_out_of_range', bad_v & fin)
         noise = cfg.noise.roadside if source == 'roadside' else cfg.noise.vehicle
         cv = b.covariance[bad_v].copy()
         unknown = ~cv.reshape(len(cv), 16).any(axis=1)
@@ -202,11 +229,8 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
         cv[:, 2, 2] = cv[:, 3, 3] = _UNKNOWN_VEL_VAR
         b.covariance = b.covariance.copy()
         b.covariance[bad_v] = cv
-        count('nonfinite_velocity', bad_v)
 
     # --- plausibility of untrusted input
-    check = cfg.plausibility.check_roadside if source == 'roadside' else \
-        cfg.plausibility.check_vehicle
     if check:
         v = b.velocity
         drop('overspeed', np.hypot(v[:, 0], v[:, 1]) > tab['max_speed'][t])

@@ -11,3 +11,9 @@ class MessageConversionError(ValueError):
         self.field = field
         self.reason = reason
         super().__init__(f'{field}: {reason}')
+
+
+class StartupError(RuntimeError):
+    """A node cannot start (a parameter out of range, a file that cannot be read): its ``str()``
+    is the one line :func:`copad_msgs_py.spin.run_node` prints before exiting with status 2
+    (no traceback)."""

@@ -3,6 +3,8 @@ to deserialise a malformed message on take) is logged, counted and the node keep
 SIGINT/SIGTERM end the loop cleanly."""
 from __future__ import annotations
 
+import sys
+
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
@@ -28,14 +30,21 @@ def spin_resilient(node, on_error=None) -> None:
 
 def run_node(node_factory, args=None) -> None:
     """``main()`` of a CoPAD node: init, build, spin resiliently, shut down cleanly on
-    SIGINT/SIGTERM (the node's optional ``close()`` is called before it is destroyed)."""
+    SIGINT/SIGTERM (the node's optional ``close()`` is called before it is destroyed).
+
+    A :class:`~copad_msgs_py.errors.StartupError` raised while the node is built (a parameter
+    out of range...) is printed as one line on stderr and the process exits with status 2."""
+    from copad_msgs_py.errors import StartupError
     rclpy.init(args=args)
     node = None
+    failed = None
     try:
         node = node_factory()
         spin_resilient(node, getattr(node, 'count_callback_error', None))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except StartupError as exc:
+        failed = exc
     finally:
         if node is not None:
             if hasattr(node, 'close'):
@@ -43,3 +52,7 @@ def run_node(node_factory, args=None) -> None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    if failed is not None:
+        name = getattr(node_factory, 'NODE_NAME', getattr(node_factory, '__name__', 'node'))
+        print(f'[{name}] cannot start: {failed}', file=sys.stderr, flush=True)
+        raise SystemExit(2)

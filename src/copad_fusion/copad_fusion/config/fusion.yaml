@@ -79,3 +79,12 @@ copad_fusion:
     plausibility.check_vehicle: false
     caps.max_tracks_per_frame: 512
     caps.max_fused_tracks: 1024
+    caps.max_coasting_tracks: 1024
+    caps.max_abs_position: 100000000.0
+    caps.max_abs_velocity: 300.0
+    caps.max_variance: 1000000.0
+    caps.max_message_tracks: 65536
+    caps.max_map_lanes: 100000
+    caps.max_lane_points: 10000
+    caps.max_map_points: 2000000
+    caps.max_string_length: 256
