@@ -3,7 +3,8 @@
 Fixed-size numpy ring buffers, so memory is bounded by ``max_agents x steps`` whatever the input:
 
 - a frame at stamp ``t`` goes to grid step ``k = round((t - t0) / step)``; its slot is ``k % steps``.
-  Advancing from step ``k0`` to ``k1`` clears the slots of the skipped steps, so a gap in the
+  Advancing from step ``k0`` to ``k1`` clears the slots of the skipped steps (at most ``steps`` of
+  them, whatever ``k1 - k0``: memory and time never depend on the time span), so a gap in the
   stream becomes missing steps (``valid == False``), which is what the model's masks expect;
 - a stamp earlier than the last one (bag loop, new scene) resets everything;
 - an agent not seen for ``drop_after_s`` is forgotten and its slot reused;
@@ -91,8 +92,11 @@ class AgentHistory:
             self._origin_ns = int(stamp_ns)
         k = int(round((int(stamp_ns) - self._origin_ns) / self.step_ns))
         if self._step is not None and k > self._step:
-            # Steps skipped since the last frame (and the new one) lose what they held.
-            skipped = np.arange(self._step + 1, k + 1)[-self.steps:] % self.steps
+            # Steps skipped since the last frame (and the new one) lose what they held. Only the
+            # last ``steps`` of them have a slot: the work is bounded by the steps kept, never by
+            # the time span (a jump of 5e7 s is 5e8 steps, of which 50 are cleared).
+            first = max(self._step + 1, k - self.steps + 1)
+            skipped = np.arange(first, k + 1) % self.steps
             self._valid[:, skipped] = False
         self._step = k if self._step is None else max(self._step, k)
         self._stamp_ns = int(stamp_ns)

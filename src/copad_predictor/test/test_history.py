@@ -74,3 +74,44 @@ def test_min_history_filter():
     frame(h, 1, [1, 2])
     snap = h.snapshot().with_min_history(2)
     assert snap.track_id.tolist() == [1]
+
+
+def _add(h, stamp_ns, ids):
+    ids = np.asarray(ids, dtype=np.uint64)
+    n = len(ids)
+    pos = np.stack([np.full(n, 1.0), ids.astype(float), np.zeros(n)], 1)
+    return h.add_frame(stamp_ns, ids, pos, np.zeros(n), np.zeros((n, 2)), np.ones(n), np.ones(n))
+
+
+def test_huge_forward_jump_costs_steps_not_time_span():
+    """Issue 12: two frames 5e7 s before the stream, then the stream: the jump forward back to the
+    stream is 5e8 steps; the old code allocated an index array of that length (4 GB)."""
+    import tracemalloc
+    h = AgentHistory(max_agents=8)
+    for k in range(5):
+        frame(h, k, [1, 2])
+    tracemalloc.start()
+    _add(h, T0 - 5 * 10**16, [1, 2])         # 5e7 s earlier: reset
+    _add(h, T0 - 5 * 10**16 + S, [1, 2])
+    for k in range(5, 8):                     # the stream again: +5e8 steps at once
+        frame(h, k, [1, 2])
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 1_000_000, f'{peak} bytes for a 5e7 s jump'
+    snap = h.snapshot()
+    assert snap.stamp_ns == T0 + 7 * S and snap.valid.sum(axis=1).tolist() == [3, 3]
+    np.testing.assert_array_equal(snap.valid[0, -4:], [False, True, True, True])
+
+
+def test_stamps_near_zero_or_negative_then_the_stream_recovers():
+    """sec=1, 0 and negative stamps, then the valid stream: the old code raised MemoryError on
+    every later frame (an index array of 1.6e10 steps)."""
+    h = AgentHistory(max_agents=8)
+    for k in range(5):
+        frame(h, k, [1])
+    for bad in (10**9, 0, -5 * 10**9):
+        _add(h, bad, [1])
+    assert frame(h, 10, [1])                  # forward: no reset, no MemoryError
+    frame(h, 11, [1])
+    snap = h.snapshot()
+    assert snap.stamp_ns == T0 + 11 * S and snap.valid[0, -2:].all() and snap.valid.sum() == 2
