@@ -54,10 +54,12 @@ class RepairReport:
     whose empty velocity was filled by finite differences), 'heading_flip' (headings turned by pi).
     """
 
-    def __init__(self):
+    def __init__(self, *, log: bool = True):
         self.counts: Counter[str] = Counter()
         #: One (path, kind, count, detail) entry per call of :meth:`add`.
         self.entries: list[tuple[str, str, int, str]] = []
+        #: Log each repair as a warning when added (False: collect only, see :meth:`log_all`).
+        self.log = log
 
     def add(self, kind: str, count: int = 1, *, path: str | PathLike = '', detail: str = '') -> None:
         """Record ``count`` repairs of ``kind`` in ``path`` (no-op for count <= 0); logs a warning."""
@@ -66,7 +68,17 @@ class RepairReport:
             return
         self.counts[kind] += count
         self.entries.append((str(path), kind, count, detail))
+        if self.log:
+            self._warn(str(path), kind, count, detail)
+
+    @staticmethod
+    def _warn(path: str, kind: str, count: int, detail: str) -> None:
         LOGGER.warning('%s: repaired %d x %s%s', path, count, kind, f' ({detail})' if detail else '')
+
+    def log_all(self) -> None:
+        """Log every entry collected so far (for a report made with ``log=False``)."""
+        for entry in self.entries:
+            self._warn(*entry)
 
     def merge(self, other: 'RepairReport') -> None:
         """Add all of ``other``'s repairs to this report (without logging them again)."""

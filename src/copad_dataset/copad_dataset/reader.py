@@ -1,20 +1,41 @@
 """Read V2X-Seq-TFD files (trajectory CSVs, traffic-light CSVs, ``hdmap<N>.json``) into numpy.
 
-Files are read with the ``csv`` module as strings, then converted column-wise with numpy. Columns
-are matched by header name, so a file with reordered columns reads the same; a missing or an extra
-column is an error naming it. Every problem found is either a :class:`DatasetError` (file, line,
-column, reason) or a counted repair (see :class:`RepairReport` and the table in README.md).
+Two parsers give the same tables:
+
+- the **fast path** (:func:`_read_table_fast`): pandas' C CSV engine, floats parsed in C, string
+  columns factorized. It accepts only files it can read exactly like the slow path (plain,
+  unquoted fields without spaces, one field count on every line, no blank lines, a header that
+  names exactly the expected columns); anything else returns None;
+- the **slow path** (:func:`_read_table`): the ``csv`` module as strings, converted column-wise
+  with numpy; it knows the line and column of every cell.
+
+:func:`load_view` and :func:`read_traffic_lights` try the fast path first. A file the fast path
+declines, or in which the checks after parsing find any problem (a non-finite or missing number,
+an unknown label, an off-grid timestamp, a strict-mode conflict...), is parsed again with the slow
+path, so every :class:`DatasetError` names the file, line and column exactly as before. Repairs
+are computed after parsing by the same code for both paths, so they are counted identically.
+Columns are matched by header name, so a file with reordered columns reads the same; a missing or
+an extra column is an error naming it. Every problem found is either a :class:`DatasetError`
+(file, line, column, reason) or a counted repair (see :class:`RepairReport` and README.md).
 """
 from __future__ import annotations
 
+import codecs
 import csv
+import io
 import json
 import re
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 
 import numpy as np
+
+try:  # the fast path; without pandas every file takes the slow path
+    import pandas as _pd
+except ImportError:  # pragma: no cover - pandas is in requirements.txt
+    _pd = None
 
 from .columns import COOP_COLUMNS, COOP_EXTRA_COLUMNS, LIGHT_COLUMNS, VIEW_COLUMNS
 from .errors import DatasetError, RepairReport
@@ -39,11 +60,84 @@ class _Table:
     """A CSV file as string columns, with the 1-based line number of each data row."""
 
     path: str
-    columns: dict[str, np.ndarray]   # name -> (R,) str, whitespace-stripped
+    columns: dict[str, np.ndarray]   # name -> (R,) str, whitespace-stripped (fast path: float64
+    #                                  for the numeric columns)
     lines: np.ndarray                # (R,) int64
+    #: Fast path only: name -> (distinct values (U,) str, codes (R,) int) of the string columns.
+    codes: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    fast: bool = False
 
     def __len__(self) -> int:
         return int(self.lines.shape[0])
+
+
+class _NotFast(Exception):
+    """The fast path found something only the slow path reports exactly (file, line, column)."""
+
+
+#: Bytes the fast path leaves to the slow path: quoting, whitespace (the slow path strips cells),
+#: carriage returns and blank lines (line numbers).
+_FAST_DECLINE = (b'"', b' ', b'\t', b'\r', b'\n\n')
+#: Set to False to read every file with the slow path (tests, benchmarks).
+FAST_PATH = _pd is not None
+#: Files read per path in this process: 'fast' (accepted by the fast path), 'declined' (not
+#: parsed by it: quoting, spaces, blank lines, header or field-count mismatch...), 'reparsed'
+#: (parsed, but a check found a problem: read again with the slow path for the exact error).
+PATH_COUNTS: Counter[str] = Counter()
+
+
+def _read_table_fast(path: str, expected: tuple[str, ...], float_columns: tuple[str, ...],
+                     missing_ok: tuple[str, ...] = ()) -> _Table | None:
+    """The file as a :class:`_Table` via pandas' C engine, or None when only the slow path can
+    read it exactly as specified (then nothing was decided about the file).
+
+    ``float_columns`` are parsed as float64 in C (``missing_ok`` ones: an empty field is NaN);
+    every other column is kept as text (never converted: ``'007'`` stays ``'007'``).
+    """
+    if _pd is None:
+        return None
+    try:
+        with open(path, 'rb') as f:
+            data = f.read()
+    except OSError:
+        return None
+    if data.startswith(codecs.BOM_UTF8):
+        data = data[len(codecs.BOM_UTF8):]
+    if not data or data.startswith(b'\n') or any(b in data for b in _FAST_DECLINE):
+        return None
+    nl = data.find(b'\n')
+    try:
+        header = (data if nl < 0 else data[:nl]).decode('utf-8').split(',')
+    except UnicodeDecodeError:
+        return None
+    if len(header) != len(expected) or set(header) != set(expected):
+        return None
+    n_lines = data.count(b'\n') + (0 if data.endswith(b'\n') else 1)
+    rows = n_lines - 1
+    # Every line has exactly len(header) fields (pandas would pad a short line silently).
+    if rows < 1 or data.count(b',') != (len(header) - 1) * n_lines:
+        return None
+    try:
+        df = _pd.read_csv(io.BytesIO(data), engine='c', encoding='utf-8',
+                          dtype={c: (np.float64 if c in float_columns else object) for c in header},
+                          keep_default_na=False, na_values={c: [''] for c in missing_ok})
+    except Exception:  # noqa: BLE001 - any parser complaint: the slow path says exactly what
+        return None
+    if len(df) != rows or list(df.columns) != header:
+        return None
+    columns, codes = {}, {}
+    for name in header:
+        col = df[name].to_numpy()
+        if name in float_columns:
+            columns[name] = np.ascontiguousarray(col, dtype=np.float64)
+            continue
+        idx, uniq = _pd.factorize(col, use_na_sentinel=False)
+        if not all(isinstance(u, str) for u in uniq):
+            return None
+        uniq = np.asarray(uniq, dtype=str) if len(uniq) else np.zeros(0, '<U1')
+        columns[name] = uniq[idx]
+        codes[name] = (uniq, idx)
+    return _Table(path, columns, np.arange(2, rows + 2, dtype=np.int64), codes, fast=True)
 
 
 def _read_table(path: str | PathLike, expected: tuple[str, ...]) -> _Table:
@@ -109,6 +203,13 @@ def _floats(table: _Table, name: str, *, allow_missing: bool = False) -> np.ndar
     With ``allow_missing``, empty or 'nan' cells become NaN (the caller repairs them).
     """
     cells = table.columns[name]
+    if table.fast:   # parsed by pandas; any doubt goes to the slow path for the exact message
+        bad = ~np.isfinite(cells)
+        if allow_missing:
+            bad &= ~np.isnan(cells)
+        if bad.any():
+            raise _NotFast(name)
+        return cells
     if allow_missing:
         cells = np.where(cells == '', 'nan', cells)
     try:
@@ -136,6 +237,11 @@ def _constant(table: _Table, name: str) -> str:
     col = table.columns[name]
     if not len(col):
         return ''
+    if table.fast:
+        uniq = table.codes[name][0]
+        if len(uniq) != 1:
+            raise _NotFast(name)
+        return str(uniq[0])
     differs = col != col[0]
     if differs.any():
         i = int(np.argmax(differs))
@@ -147,6 +253,12 @@ def _constant(table: _Table, name: str) -> str:
 
 def _labels(table: _Table, name: str, known: tuple[str, ...]) -> np.ndarray:
     """Upper-cased label column, checked against ``known``."""
+    if table.fast:   # on the few distinct values only
+        uniq, idx = table.codes[name]
+        up = np.char.upper(uniq)
+        if not np.isin(up, known).all():
+            raise _NotFast(name)
+        return up[idx]
     col = np.char.upper(table.columns[name])
     unknown = ~np.isin(col, known)
     if unknown.any():
@@ -172,7 +284,7 @@ class ViewFile:
 
 
 def load_view(path: str | PathLike, *, cooperative: bool | None = None, strict: bool = False,
-              fix_headings: bool = True) -> ViewFile:
+              fix_headings: bool = True, fast: bool | None = None) -> ViewFile:
     """Read one trajectory CSV with its ``city`` and ``intersect_id``.
 
     Args:
@@ -181,6 +293,8 @@ def load_view(path: str | PathLike, *, cooperative: bool | None = None, strict: 
             None: decided by the header (cooperative when any cooperative column is present).
         strict: conflicting duplicate (id, timestamp) rows are an error instead of a repair.
         fix_headings: run :func:`unflip_headings` (roadside headings flipped by pi).
+        fast: try pandas' C parser first (None: :data:`FAST_PATH`); the result, the repairs and
+            the errors are the same either way (see the module docstring).
 
     Returns a :class:`ViewFile` whose tracks are sorted by (timestamp, id), one row per
     (id, timestamp), on the 0.1 s grid, with finite velocities.
@@ -189,10 +303,33 @@ def load_view(path: str | PathLike, *, cooperative: bool | None = None, strict: 
     if cooperative is None:
         cooperative = _header_is_cooperative(path)
     expected = COOP_COLUMNS if cooperative else VIEW_COLUMNS
+    if fast is None:
+        fast = FAST_PATH
+    if fast:
+        table = _read_table_fast(path, expected, _FLOAT_VIEW_COLUMNS + ('v_x', 'v_y'),
+                                 missing_ok=('v_x', 'v_y'))
+        if table is None:
+            PATH_COUNTS['declined'] += 1
+        else:
+            report = RepairReport(log=False)   # logged once the whole file is accepted
+            try:
+                vf = _view_from_table(table, path, cooperative, strict, fix_headings, report)
+            except (_NotFast, DatasetError):
+                PATH_COUNTS['reparsed'] += 1   # the slow path names the line and column
+            else:
+                PATH_COUNTS['fast'] += 1
+                report.log = True
+                report.log_all()
+                return vf
     table = _read_table(path, expected)
+    return _view_from_table(table, path, cooperative, strict, fix_headings, RepairReport())
+
+
+def _view_from_table(table: _Table, path: str, cooperative: bool, strict: bool,
+                     fix_headings: bool, report: RepairReport) -> ViewFile:
+    """The checks and repairs of :func:`load_view` on a parsed table (either path)."""
     if not len(table):
         raise DatasetError(path, 1, reason='no data rows (header only): empty scene')
-    report = RepairReport()
 
     f = {name: _floats(table, name) for name in _FLOAT_VIEW_COLUMNS}
     v_x = _floats(table, 'v_x', allow_missing=True)
@@ -242,9 +379,11 @@ def load_view(path: str | PathLike, *, cooperative: bool | None = None, strict: 
 
 
 def read_view(path: str | PathLike, *, cooperative: bool | None = None,
-              strict: bool = False, fix_headings: bool = True) -> tuple[ViewTracks, RepairReport]:
+              strict: bool = False, fix_headings: bool = True,
+              fast: bool | None = None) -> tuple[ViewTracks, RepairReport]:
     """Read one trajectory CSV: (tracks sorted by (timestamp, id), repairs made). See load_view."""
-    vf = load_view(path, cooperative=cooperative, strict=strict, fix_headings=fix_headings)
+    vf = load_view(path, cooperative=cooperative, strict=strict, fix_headings=fix_headings,
+                   fast=fast)
     return vf.tracks, vf.report
 
 
@@ -330,23 +469,67 @@ def _track_slices(view: ViewTracks):
     yield from np.split(order, bounds) if len(order) else ()
 
 
+def _track_order(view: ViewTracks) -> tuple[np.ndarray, np.ndarray]:
+    """(order, first): the rows sorted by (id, timestamp) and a (R,) mask of each track's first
+    row in that order."""
+    order = np.lexsort((view.timestamp, view.track_id))
+    ids = view.track_id[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = ids[1:] != ids[:-1]
+    return order, first
+
+
+def _gradient_by_track(t: np.ndarray, f: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """``np.gradient(f[track], t[track], axis=0)`` of every track at once, bit for bit (the same
+    operations: the uniform-spacing formula where a track's steps are all equal, the second-order
+    non-uniform one otherwise, one-sided at the ends); single-row tracks get 0.
+
+    ``t`` (R,), ``f`` (R, D), both in track-time order; ``first`` marks each track's first row."""
+    r = len(t)
+    out = np.zeros_like(f, dtype=np.float64)
+    if r < 2:
+        return out
+    last = np.ones(r, dtype=bool)
+    last[:-1] = first[1:]
+    start = np.maximum.accumulate(np.where(first, np.arange(r), 0))
+    track = np.cumsum(first) - 1
+    dx = np.diff(t)                                   # dx[i] = t[i+1] - t[i]
+    within = ~first[1:]                               # dx[i] joins two rows of one track
+    dx_first = dx[np.minimum(start, r - 2)]           # each row's track's first step
+    nonuniform = np.bincount(track[:-1][within & (dx != dx_first[:-1])],
+                             minlength=int(track[-1]) + 1) > 0
+    inner = np.flatnonzero(~first & ~last)
+    if len(inner):
+        uni = ~nonuniform[track[inner]]
+        iu, inn = inner[uni], inner[~uni]
+        out[iu] = (f[iu + 1] - f[iu - 1]) / (2. * dx_first[iu])[:, None]
+        hs, hd = dx[inn - 1], dx[inn]
+        a = (-(hd) / (hs * (hs + hd)))[:, None]
+        b = ((hd - hs) / (hs * hd))[:, None]
+        c = (hs / (hd * (hs + hd)))[:, None]
+        out[inn] = a * f[inn - 1] + b * f[inn] + c * f[inn + 1]
+    head = np.flatnonzero(first & ~last)
+    out[head] = (f[head + 1] - f[head]) / dx[head][:, None]
+    tail = np.flatnonzero(last & ~first)
+    out[tail] = (f[tail] - f[tail - 1]) / dx[tail - 1][:, None]
+    return out
+
+
 def velocity_from_positions(view: ViewTracks, only: np.ndarray | None = None) -> np.ndarray:
     """(R, 2) velocity [m/s] with the rows in ``only`` (bool mask; default all) replaced by
     finite differences of each track's x, y over its own timestamps (central inside, one-sided
     at the ends, so gaps from blinking use the real time between rows). Single-row tracks get 0.
+    The same numbers as ``np.gradient`` per track, computed for all tracks at once.
     """
     vel = np.array(view.velocity, dtype=np.float64, copy=True)
     if only is None:
         only = np.ones(len(view), dtype=bool)
-    for idx in _track_slices(view):
-        need = only[idx]
-        if not need.any():
-            continue
-        if len(idx) < 2:
-            est = np.zeros((len(idx), 2))
-        else:
-            est = np.gradient(view.position[idx, :2], view.timestamp[idx], axis=0)
-        vel[idx[need]] = est[need]
+    if not only.any():
+        return vel
+    order, first = _track_order(view)
+    est = _gradient_by_track(view.timestamp[order], view.position[order, :2], first)
+    need = only[order]
+    vel[order[need]] = est[need]
     return vel
 
 
@@ -354,54 +537,113 @@ def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def unflip_headings(view: ViewTracks, *, min_speed: float = 1.0,
-                    tolerance: float = np.pi / 6) -> tuple[ViewTracks, int]:
+def unflip_headings(view: ViewTracks, *, min_speed: float = 1.0, tolerance: float = np.pi / 6,
+                    window_s: float = 1.0, min_displacement: float = 2.0, min_votes: int = 3,
+                    evidence_margin: float = 0.5, max_gap_s: float = 1.0,
+                    max_unvoted_share: float = 1 / 3) -> tuple[ViewTracks, int]:
     """Undo headings flipped by pi (a roadside-perception quirk). Returns (new view, rows fixed).
 
-    A row is turned by pi when, within ``tolerance`` [rad], its heading is opposite both to the
-    neighbouring row's heading and to the track's direction of motion, and the object moves faster
-    than ``min_speed`` [m/s] (motion from position differences, since roadside velocities are not
-    reliable). Both conditions are needed: a reversing car is opposite to its motion but not to its
-    previous heading. A forward pass compares with the previous (already fixed) row; a backward
-    pass then catches a flipped run at the start of a track by comparing with the next row.
+    Per track, split at gaps longer than ``max_gap_s`` into segments:
+
+    1. **Jumps.** Consecutive rows whose headings differ by more than ``pi - tolerance`` (no
+       object turns that much in 0.1 s) start a new run. Runs alternate between two classes
+       (parity of the number of jumps since the segment's first row): the rows of one class are
+       consistent with each other, the other class is turned by pi against them. A segment
+       without a jump is never changed: a slow or parked vehicle with right headings is left
+       alone, whatever its noisy positions say, and so is a reversing vehicle (steadily opposite
+       to its motion) or a track flipped over its whole length (indistinguishable from it).
+    2. **Which class is right.** Motion votes where the displacement is reliable: over
+       +-``window_s`` within the segment, the object moved at least ``min_displacement`` [m] at at
+       least ``min_speed`` [m/s] (positions, not the roadside velocities, which are unreliable).
+       Each such row votes for its class if its heading is within pi/2 of the motion direction,
+       against it otherwise. With at least ``min_votes`` votes and a net vote of at least
+       ``evidence_margin`` of them, the favoured class is kept. Otherwise (too slow, or mixed
+       evidence) the larger class is kept (flips are the exception) only when the smaller one
+       holds at most ``max_unvoted_share`` of the segment's rows; else the segment is left as it
+       is (no evidence, no repair).
+    3. The rows of the other class are turned by pi (and counted).
+
+    Runs of flips of any length, at the start, inside or at the end of a track, are handled
+    alike. Limitation: a vehicle reversing fast enough for reliable motion votes *and* showing
+    flips is resolved towards its motion (its true heading would then be turned).
     """
     heading = np.array(view.heading, dtype=np.float64, copy=True)
-    fixed = 0
-    lim = np.pi - tolerance
-    for idx in _track_slices(view):
-        n = len(idx)
-        if n < 2:
-            continue
-        t = view.timestamp[idx]
-        vel = np.gradient(view.position[idx, :2], t, axis=0)
-        moving = np.hypot(vel[:, 0], vel[:, 1]) > min_speed
-        motion = np.arctan2(vel[:, 1], vel[:, 0])
-        h = heading[idx]
-        against = moving & (np.abs(_wrap(h - motion)) > lim)
-        if not against.any():
-            continue
-        for order in (range(1, n), range(n - 2, -1, -1)):
-            for i in order:
-                ref = h[i - 1] if order.step == 1 else h[i + 1]
-                if (moving[i] and abs(_wrap(h[i] - motion[i])) > lim
-                        and abs(_wrap(h[i] - ref)) > lim):
-                    h[i] = _wrap(h[i] + np.pi)
-                    fixed += 1
-        heading[idx] = h
     out = view.take(np.arange(len(view)))
     out.heading = heading
-    return out, fixed
+    r = len(view)
+    if r < 2:
+        return out, 0
+    order, first = _track_order(view)
+    t = view.timestamp[order]
+    h = heading[order]
+    seg_start = first.copy()
+    seg_start[1:] |= (t[1:] - t[:-1]) > max_gap_s
+    jump = np.zeros(r, dtype=bool)
+    jump[1:] = ~seg_start[1:] & (np.abs(_wrap(h[1:] - h[:-1])) > np.pi - tolerance)
+    if not jump.any():
+        return out, 0
+    seg = np.cumsum(seg_start) - 1
+    n_seg = int(seg[-1]) + 1
+    start = np.flatnonzero(seg_start)                       # (S,) first row of each segment
+    end = np.append(start[1:], r) - 1                       # (S,) last row
+    jumps = np.cumsum(jump)
+    parity = (jumps - jumps[start][seg]) % 2                # (R,) 0: the first row's class
+    has_jump = np.bincount(seg[jump], minlength=n_seg) > 0
+    # Motion over +-window_s (in rows of 0.1 s), inside the segment.
+    k = max(1, int(round(window_s / STEP_S)))
+    i = np.arange(r)
+    j0 = np.maximum(start[seg], i - k)
+    j1 = np.minimum(end[seg], i + k)
+    p = view.position[order, :2]
+    d = p[j1] - p[j0]
+    dist = np.hypot(d[:, 0], d[:, 1])
+    dt = t[j1] - t[j0]
+    reliable = (j1 > j0) & (dist >= min_displacement) & (dist >= min_speed * np.maximum(dt, 0))
+    motion = np.arctan2(d[:, 1], d[:, 0])
+    agree = np.abs(_wrap(h - motion)) < np.pi / 2
+    vote = np.where(reliable, np.where(agree, 1.0, -1.0), 0.0)
+    sign = np.where(parity == 0, 1.0, -1.0)                  # a vote for class 0 is positive
+    evidence = np.bincount(seg, weights=vote * sign, minlength=n_seg)
+    n_votes = np.bincount(seg, weights=reliable.astype(np.float64), minlength=n_seg)
+    n_class1 = np.bincount(seg, weights=parity.astype(np.float64), minlength=n_seg)
+    n_class0 = np.bincount(seg, minlength=n_seg) - n_class1
+    decided = (n_votes >= min_votes) & (np.abs(evidence) >= evidence_margin * n_votes) & \
+        (evidence != 0)
+    keep0 = np.where(decided, evidence > 0, n_class0 >= n_class1)
+    clear = np.minimum(n_class0, n_class1) <= max_unvoted_share * (n_class0 + n_class1)
+    act = has_jump & (decided | clear)
+    flip = act[seg] & (parity == np.where(keep0[seg], 1, 0))
+    rows = order[flip]
+    heading[rows] = _wrap(heading[rows] + np.pi)
+    return out, int(flip.sum())
 
 
 # ----------------------------------------------------------------------------------- lights
 
-def read_traffic_lights(path: str | PathLike, report: RepairReport | None = None) -> TrafficLights:
-    """Read one traffic-light CSV (rows sorted by timestamp; a header-only file gives no rows)."""
-    table = _read_table(path, LIGHT_COLUMNS)
+def read_traffic_lights(path: str | PathLike, report: RepairReport | None = None, *,
+                        fast: bool | None = None) -> TrafficLights:
+    """Read one traffic-light CSV (rows sorted by timestamp; a header-only file gives no rows).
+    ``fast``: as for :func:`load_view`."""
+    if FAST_PATH if fast is None else fast:
+        table = _read_table_fast(str(path), LIGHT_COLUMNS, _FLOAT_LIGHT_COLUMNS)
+        if table is None:
+            PATH_COUNTS['declined'] += 1
+        else:
+            try:
+                lights = _lights_from_table(table, path, report)
+            except (_NotFast, DatasetError):
+                PATH_COUNTS['reparsed'] += 1   # the slow path names the line and column
+            else:
+                PATH_COUNTS['fast'] += 1
+                return lights
+    return _lights_from_table(_read_table(path, LIGHT_COLUMNS), path, report)
+
+
+_FLOAT_LIGHT_COLUMNS = ('timestamp', 'x', 'y', 'direction', 'remain_1', 'remain_2', 'remain_3')
+
+
+def _lights_from_table(table: _Table, path, report: RepairReport | None) -> TrafficLights:
     t = _floats(table, 'timestamp')
-    order = np.argsort(t, kind='stable')
-    if report is not None and (order != np.arange(len(t))).any():
-        report.add('unsorted', 1, path=path, detail='traffic-light rows re-sorted by timestamp')
     col = table.columns
     lights = TrafficLights(
         timestamp=t,
@@ -411,6 +653,9 @@ def read_traffic_lights(path: str | PathLike, report: RepairReport | None = None
         color=np.stack([col[f'color_{k}'] for k in (1, 2, 3)], axis=1),
         remain=np.stack([_floats(table, f'remain_{k}') for k in (1, 2, 3)], axis=1),
     )
+    order = np.argsort(t, kind='stable')   # counted after every check (no error can follow)
+    if report is not None and (order != np.arange(len(t))).any():
+        report.add('unsorted', 1, path=path, detail='traffic-light rows re-sorted by timestamp')
     return TrafficLights(**{k: getattr(lights, k)[order] for k in lights.__dataclass_fields__})
 
 
@@ -535,7 +780,7 @@ def read_hdmap_cached(path: str | PathLike) -> HDMap:
 def read_scene(root: str | PathLike, split: str, scene_id: str, *,
                views: tuple[str, ...] = SCENE_VIEWS, with_map: bool = True,
                with_lights: bool = True, with_ground_truth: bool = True, strict: bool = False,
-               report: RepairReport | None = None) -> Scene:
+               report: RepairReport | None = None, fast: bool | None = None) -> Scene:
     """Read one scene from the real layout under ``root`` (the V2X-Seq-TFD folder).
 
     The vehicle view must exist (DatasetError naming its path otherwise); the infrastructure and
@@ -543,7 +788,8 @@ def read_scene(root: str | PathLike, split: str, scene_id: str, *,
     ``with_map`` the map of the scene's ``intersect_id`` must exist (DatasetError naming the
     expected path); it comes from a small cache and is shared: treat ``hd_map`` as read-only.
     Repairs of all files are added to ``report`` when given. ``origin`` is the AV's (x, y) at
-    history step 49 of the scene grid, else the mean vehicle-view (x, y).
+    history step 49 of the scene grid, else the mean vehicle-view (x, y). ``fast``: as for
+    :func:`load_view` (the same scene either way).
     """
     for v in views:
         if v not in SCENE_VIEWS:
@@ -553,7 +799,7 @@ def read_scene(root: str | PathLike, split: str, scene_id: str, *,
     veh_path = view_csv(root, 'vehicle', split, scene_id)
     if not veh_path.is_file():
         raise DatasetError(veh_path, reason=f'vehicle view of scene {scene_id!r} not found')
-    veh = load_view(veh_path, cooperative=False, strict=strict)
+    veh = load_view(veh_path, cooperative=False, strict=strict, fast=fast)
     report.merge(veh.report)
     scene = Scene(scene_id=scene_id, split=split, city=veh.city, intersect_id=veh.intersect_id)
     if 'vehicle' in views:
@@ -561,19 +807,19 @@ def read_scene(root: str | PathLike, split: str, scene_id: str, *,
     for name, coop in (('infrastructure', False), ('cooperative', True)):
         p = view_csv(root, name, split, scene_id)
         if name in views and p.is_file():
-            vf = load_view(p, cooperative=coop, strict=strict)
+            vf = load_view(p, cooperative=coop, strict=strict, fast=fast)
             report.merge(vf.report)
             setattr(scene, name, vf.tracks)
     if with_ground_truth:
         p = ground_truth_csv(root, split, scene_id)
         if p.is_file():
-            vf = load_view(p, cooperative=True, strict=strict)
+            vf = load_view(p, cooperative=True, strict=strict, fast=fast)
             report.merge(vf.report)
             scene.ground_truth = vf.tracks
     if with_lights:
         p = traffic_light_csv(root, split, scene_id)
         if p.is_file():
-            scene.traffic_lights = read_traffic_lights(p, report)
+            scene.traffic_lights = read_traffic_lights(p, report, fast=fast)
     if with_map:
         try:
             mp = map_json(root, veh.intersect_id)
