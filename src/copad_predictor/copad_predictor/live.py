@@ -8,7 +8,7 @@ decreasing probability and the probabilities renormalised in float32 so they sum
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -17,6 +17,13 @@ from copad_predictor.history import AgentHistory
 from copad_predictor.inference import Forecaster
 
 STEP_NS = 100_000_000
+#: [m] a fused position beyond this (either axis) is no map coordinate (the dataset's projected
+#: coordinates are ~4e5 / 4.7e6 m): the track is dropped, not clamped.
+MAX_ABS_POSITION_M = 1e8
+#: [m/s] a fused speed beyond this is no road user: the track is dropped.
+MAX_SPEED_MPS = 1000.0
+#: Tolerance on the sum of one agent's mode probabilities at the output (float32).
+PROBABILITY_SUM_TOL = 1e-3
 
 
 @dataclass
@@ -25,6 +32,7 @@ class FrameReport:
     dropped_tracks: int     # tracks removed by sanitising
     reset: bool             # stamps went backwards: history reset first
     problem: str = ''
+    reasons: dict = field(default_factory=dict)   # dropped tracks by reason (add_frame)
 
 
 class LivePredictor:
@@ -37,20 +45,38 @@ class LivePredictor:
         self.frame_id = frame_id
 
     def add_frame(self, a: TrackArrays) -> FrameReport:
-        """Sanitise and store one fused frame."""
-        finite = (np.isfinite(a.position[:, :2]).all(1) & np.isfinite(a.heading)
-                  & np.isfinite(a.velocity[:, :2]).all(1))
+        """Sanitise and store one fused frame. A track is dropped (counted by reason in
+        ``FrameReport.reasons``) when a value the history keeps is not finite, when its position
+        is beyond :data:`MAX_ABS_POSITION_M` or its speed beyond :data:`MAX_SPEED_MPS` (finite
+        but overflowing values, e.g. 1e39 / 1e308, would turn into inf / NaN in the model), for a
+        repeated id, or over ``max_agents``. Headings are wrapped into [-pi, pi)."""
+        n = len(a)
+        pos, vel, heading = a.position[:, :2], a.velocity[:, :2], a.heading
+        with np.errstate(all='ignore'):
+            finite = (np.isfinite(pos).all(1) & np.isfinite(heading) & np.isfinite(vel).all(1))
+            far = finite & ~(np.abs(pos) <= MAX_ABS_POSITION_M).all(1)
+            fast = finite & ~far & ~(np.hypot(vel[:, 0], vel[:, 1]) <= MAX_SPEED_MPS)
         _, first = np.unique(a.id, return_index=True)
-        unique = np.zeros(len(a), bool)
+        unique = np.zeros(n, bool)
         unique[first] = True
-        keep = np.flatnonzero(finite & unique)[:self.max_agents]
-        dropped = len(a) - len(keep)
-        problem = (f'dropped {dropped} of {len(a)} fused tracks (non-finite, duplicate id or over '
-                   f'max_agents={self.max_agents})') if dropped else ''
+        good = finite & ~far & ~fast
+        dup = good & ~unique
+        candidates = np.flatnonzero(good & unique)
+        keep = candidates[:self.max_agents]
+        reasons = {'non_finite': int((~finite).sum()), 'position_out_of_range': int(far.sum()),
+                   'speed_out_of_range': int(fast.sum()), 'duplicate_id': int(dup.sum()),
+                   'over_max_agents': int(len(candidates) - len(keep))}
+        reasons = {k: v for k, v in reasons.items() if v}
+        dropped = n - len(keep)
+        problem = (f'dropped {dropped} of {n} fused tracks ('
+                   + ', '.join(f'{k}: {v}' for k, v in reasons.items())
+                   + f'; limits |x|,|y| <= {MAX_ABS_POSITION_M:g} m, speed <= {MAX_SPEED_MPS:g} '
+                   f'm/s, max_agents={self.max_agents})') if dropped else ''
         k = a.take(keep)
+        k.heading = (np.asarray(k.heading, np.float64) + np.pi) % (2 * np.pi) - np.pi
         went_forward = self.history.add_frame(k.stamp_ns, k.id, k.position, k.heading, k.velocity,
                                               k.type, k.sub_type)
-        return FrameReport(True, dropped, not went_forward, problem)
+        return FrameReport(True, dropped, not went_forward, problem, reasons)
 
     def predict(self, lanes=None, lights: dict | None = None, snapshot=None):
         """Predict the agents of the newest frame (or of ``snapshot``).
@@ -73,6 +99,35 @@ class LivePredictor:
 
     def snapshot(self):
         return self.history.snapshot().with_min_history(self.min_history_steps)
+
+
+def check_prediction(p: PredictionArrays) -> tuple[PredictionArrays, dict]:
+    """The output invariant, checked on what is about to be published: every number finite,
+    probabilities in [0, 1] summing to 1 per agent, scales >= 0. Agents that break it are
+    removed; returns (the arrays that hold, {reason: agents removed})."""
+    n = len(p)
+    if n == 0:
+        return p, {}
+    with np.errstate(all='ignore'):
+        prob = np.asarray(p.probability, np.float64)
+        pos_ok = np.isfinite(p.positions).reshape(n, -1).all(1)
+        prob_ok = (np.isfinite(prob).all(1) & (prob >= 0).all(1) & (prob <= 1).all(1)
+                   & (np.abs(prob.sum(1) - 1.0) <= PROBABILITY_SUM_TOL))
+        scale_ok = np.ones(n, bool)
+        if p.scales is not None:
+            scale_ok = (np.isfinite(p.scales) & (p.scales >= 0)).reshape(n, -1).all(1)
+    reasons = {'non_finite_positions': int((~pos_ok).sum()),
+               'bad_probabilities': int((pos_ok & ~prob_ok).sum()),
+               'bad_scales': int((pos_ok & prob_ok & ~scale_ok).sum())}
+    reasons = {k: v for k, v in reasons.items() if v}
+    if not reasons:
+        return p, {}
+    keep = pos_ok & prob_ok & scale_ok
+    return PredictionArrays(
+        stamp_ns=p.stamp_ns, frame_id=p.frame_id, time_step_ns=p.time_step_ns, model=p.model,
+        track_id=p.track_id[keep], type=p.type[keep], sub_type=p.sub_type[keep],
+        probability=p.probability[keep], positions=p.positions[keep],
+        scales=None if p.scales is None else p.scales[keep]), reasons
 
 
 def replay(frames: list[TrackArrays], forecaster: Forecaster, lanes=None, **kwargs
