@@ -207,7 +207,8 @@ class Scene:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def timestamps(self) -> np.ndarray:
-        """The scene's 10 Hz grid, from its earliest to its latest row over all views."""
+        """The scene's 10 Hz grid, from its earliest to its latest row over all views (the
+        floats k/10 when the rows lie on the absolute 0.1 s grid, as the reader returns them)."""
         stamps = [v.timestamp for v in (self.vehicle, self.infrastructure, self.cooperative,
                                           self.ground_truth) if v is not None and len(v)]
         if not stamps:
@@ -215,4 +216,9 @@ class Scene:
         all_t = np.concatenate(stamps)
         t0, t1 = all_t.min(), all_t.max()
         n = int(round((t1 - t0) / STEP_S)) + 1
+        k0 = np.rint(t0 / STEP_S)
+        if abs(t0 - k0 / 10.0) < 1e-6:
+            # On the grid: the floats k/10, exactly what the text 'k/10' parses to (t0 + 0.1 * i
+            # drifts to e.g. 1626000015.1999998).
+            return (k0 + np.arange(n)) / 10.0
         return t0 + STEP_S * np.arange(n)

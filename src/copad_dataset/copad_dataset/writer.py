@@ -1,7 +1,8 @@
 """Write scenes in the exact V2X-Seq-TFD layout and formats.
 
 Floats are written with ``repr`` (the shortest string that parses back to the same float64), so
-``read(write(x)) == x`` bit for bit. NaN velocities are written as empty fields, as in the
+``read(write(x)) == x`` bit for bit; timestamps on the 0.1 s grid (within 1 us) are written as the
+dataset writes them, with one decimal (``1626247370.1``), so they read back as the grid value. NaN velocities are written as empty fields, as in the
 dataset's fused files. Every file is written to a temporary file in the target folder and moved
 into place with ``os.replace``, so a reader never sees half a file.
 """
@@ -36,6 +37,33 @@ def format_float(x: float) -> str:
 def _float_column(values: np.ndarray) -> list[str]:
     # tolist() gives Python floats, whose repr is the shortest exact form (np.float64's repr is not).
     return [format_float(v) for v in np.asarray(values, dtype=np.float64).tolist()]
+
+
+#: A timestamp this close to the 0.1 s grid [s] is written as the grid value (the reader's
+#: tolerance for text noise, ``reader._ON_GRID_S``).
+ON_GRID_S = 1e-6
+
+
+def format_timestamp(t: float) -> str:
+    """A timestamp as the dataset writes it: on the 0.1 s grid (within 1 us), one decimal
+    (``'1626000015.2'``, never ``'1626000015.1999998'``); otherwise the shortest exact text."""
+    t = float(t)
+    if t != t:
+        return ''
+    k = round(t * 10.0)
+    on = k / 10.0
+    if abs(t - on) <= ON_GRID_S:
+        return '%.1f' % on
+    return repr(t)
+
+
+def _time_column(values: np.ndarray) -> list[str]:
+    t = np.asarray(values, dtype=np.float64)
+    k = np.rint(t * 10.0)
+    on = k / 10.0
+    if len(t) and bool((np.abs(t - on) <= ON_GRID_S).all()):
+        return ['%.1f' % v for v in on.tolist()]
+    return [format_timestamp(v) for v in t.tolist()]
 
 
 def _str_column(values: np.ndarray) -> list[str]:
@@ -93,7 +121,7 @@ def view_csv_text(view: ViewTracks, *, city: str, intersect_id: str,
     r = len(view)
     cols = [
         [city] * r,
-        _float_column(view.timestamp),
+        _time_column(view.timestamp),
         _str_column(view.track_id),
         _str_column(view.obj_type),
         _str_column(view.sub_type),
@@ -128,7 +156,7 @@ def write_traffic_lights(path: str | PathLike, lights: TrafficLights, *, city: s
                          intersect_id: str) -> None:
     """Write one traffic-light CSV."""
     r = len(lights)
-    cols = [[city] * r, _float_column(lights.timestamp), _float_column(lights.position[:, 0]),
+    cols = [[city] * r, _time_column(lights.timestamp), _float_column(lights.position[:, 0]),
             _float_column(lights.position[:, 1]), _float_column(lights.direction),
             _str_column(lights.lane_id)]
     for k in range(3):
