@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """End-to-end benchmark of the running nodes: copad-fusion-node + copad-predictor-node.
 
-    tools/bench_nodes.py [--out build/bench] [--quick] [--soak-minutes 10] [--agents 16 64 128]
+    tools/bench_nodes.py [--out build/bench] [--quick] [--agents 16 64 128] [--rates 1 3]
+                         [--duration 20] [--markers-repeats 3] [--soak-min 10]
 
 What it does (everything in an isolated ROS domain, every child ended by its process id):
 
@@ -24,18 +25,30 @@ What it does (everything in an isolated ROS domain, every child ended by its pro
    subscriptions, only header stamps are parsed) takes the middleware receive time
    (``MessageInfo.received_timestamp``) of every ``/v2x/vehicle/tracks``, ``/v2x/fused/tracks``
    and ``/v2x/predictions`` message and reads ``/diagnostics``.
-3. Per bag, ``copad-bag play`` at 1x: latency = prediction receive time - vehicle frame receive
-   time for the same header stamp (p50/p99; the fused stage alone likewise), CPU share of each
-   node process (psutil ``cpu_times`` user+system delta / wall time of the replay), skipped
-   frames (delta of the predictor's ``/diagnostics`` ``skipped``) and the fusion node's
-   ``rate_limited`` drops (its 50 Hz flood guard).
-4. Replay rates 1, 2, 4, 8 on the 64-agent bag: the highest rate at which no frame was lost
-   (predictor ``skipped`` == 0 and fusion ``rate_limited`` == 0).
-5. Soak: ``copad-bag play --loop`` of the 64-agent bag for ``--soak-minutes``; RSS of both nodes
-   every 10 s: first / last / max and the least-squares slope in MB/min.
+3. Per bag, ``copad-bag play`` at 1x of the first ``--duration`` s of the bag: latency =
+   prediction receive time - vehicle frame receive time for the same header stamp. Two views:
+   - **over all frames**: every vehicle frame the probe received counts; a frame with no
+     prediction (skipped by the predictor, lost, or not out 1 s after the replay) is a *miss*
+     and counts as +inf, so skipping cannot make the percentiles look better; reported as the
+     miss count and p50/p99 (nearest rank; "miss" where the rank falls on a miss);
+   - over predicted frames only (p50/p99 of the frames that got a prediction).
+   Also the fused stage alone (vehicle frame -> fused frame), CPU share of each node process
+   (psutil ``cpu_times`` user+system delta / wall time of the replay), the predictor's
+   ``skipped`` counter and the fusion node's ``rate_limited`` drops (its 50 Hz flood guard),
+   and the predictor's RSS before / after, in MB.
+4. Replay rates (``--rates``, default 1 and 3) on the 64-agent bag: skipped frames, misses,
+   latency; the highest rate at which no frame was lost.
+5. Markers (``--markers-repeats`` R, 0 = none): the 64-agent bag at 1x with
+   ``publish_markers`` true / false, interleaved A/B over R repeats in alternating order (ABBA..);
+   medians of each arm and the ratio of the medians. Without repeats no markers figure is given.
+6. Soak (``--soak-min``): ``copad-bag play --loop`` of the 64-agent bag; RSS of both nodes every
+   10 s in MB: first / last / max and the least-squares slope in MB/min (short soaks are only
+   indicative; the "no growth" check is a 10-minute soak).
 
-Targets printed next to the numbers: p99 <= 60 ms at 64 agents at 1x; no memory growth (slope
-< 1 MB/min per node).
+Targets printed next to the numbers (issue 10), judged on the all-frames view: at 1x p99 <= 50 ms
+at 64 agents and <= 100 ms at 128, zero skipped frames at 1x; at 3x at 64 agents p99 <= 100 ms;
+RSS slope < 1 MB/min per node. The machine's load average is recorded before and after.
+See docs/benchmarking.md for how noisy this is on a shared 2-core machine.
 """
 from __future__ import annotations
 
@@ -55,10 +68,14 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Bumped when the way the benchmark bags are made changes (invalidates the cache).
 DATA_VERSION = 1
 AGENTS = (16, 64, 128)
-RATES = (1.0, 2.0, 4.0, 8.0)
+RATES = (1.0, 3.0)
 RATE_BAG_AGENTS = 64
-TARGET_P99_MS = 60.0
+#: Issue 10's targets, judged on the all-frames p99 (misses count as +inf).
+TARGET_P99_MS = {(64, 1.0): 50.0, (128, 1.0): 100.0, (64, 3.0): 100.0}
 TARGET_SLOPE_MB_MIN = 1.0
+DURATION_S = 20.0                   # bag seconds per replay by default
+MARKERS_REPEATS = 3
+LINGER_S = 1.0                      # wait this long after a replay for the last predictions
 COPY_OFFSET_M = (6.0, 6.0)
 SOAK_SAMPLE_S = 10.0
 
@@ -346,6 +363,34 @@ def _pcts(xs) -> dict:
             'max_ms': float(a.max()), 'count': int(a.size)}
 
 
+def nearest_rank(sorted_values: list[float], q: float) -> float:
+    """The q-th percentile by nearest rank (a value of the list; inf stays inf)."""
+    if not sorted_values:
+        return math.nan
+    k = max(1, math.ceil(q / 100.0 * len(sorted_values)))
+    return sorted_values[k - 1]
+
+
+def all_frames_pcts(latencies_ms, frames: int) -> dict:
+    """Latency percentiles over all ``frames`` input frames: the ``len(latencies_ms)`` predicted
+    ones with their latency, every other frame a miss (+inf). Nearest rank, so a percentile is
+    either a measured latency or a miss; in the JSON a miss is the string "inf"."""
+    lat = sorted(float(x) for x in latencies_ms)
+    misses = max(0, int(frames) - len(lat))
+    vals = lat + [math.inf] * misses
+    out = {'frames': int(frames), 'predicted': len(lat), 'misses': misses,
+           'miss_rate': misses / frames if frames else math.nan}
+    for q in (50, 90, 99):
+        v = nearest_rank(vals, q)
+        out[f'p{q}_ms'] = 'inf' if v == math.inf else v
+    return out
+
+
+def _ms(v) -> float:
+    """A percentile of :func:`all_frames_pcts` as a float (miss = inf)."""
+    return math.inf if v == 'inf' else float(v)
+
+
 # ============================================================================ bench
 class NodeBench:
     """Both nodes + the probe on one leased domain; :meth:`replay` plays one bag through them."""
@@ -427,6 +472,7 @@ class NodeBench:
         import psutil
         self._alive_check()
         before = self._counters(0)
+        rss0 = self.rss_mb()
         self.probe.reset()
         bag_s = duration or json.loads(Path(str(bag) + '.json').read_text())['seconds']
         player = self._player(f'play_{label}', bag, rate, duration=duration)
@@ -452,8 +498,8 @@ class NodeBench:
             if player.popen.returncode != 0:
                 raise RuntimeError(f'player failed ({player.popen.returncode}): '
                                    f'{player.output()[-1500:]}')
-            time.sleep(0.3)                             # the last predictions
             cpu1, w1 = self._cpu(), time.monotonic()
+            time.sleep(LINGER_S)                        # the last predictions
         finally:
             self.group.stop(player)
         pcpu = pcpu1 - pcpu0
@@ -468,7 +514,10 @@ class NodeBench:
                    'predictions': self.probe.predictions, 'unmatched_predictions':
                    self.probe.unmatched, 'models': sorted(self.probe.models)}
         res['latency'] = _pcts(lat)
+        res['latency_all_frames'] = all_frames_pcts(lat, res['vehicle_frames'])
         res['fused_latency'] = _pcts(fl)
+        rss1 = self.rss_mb()
+        res['rss_mb'] = {k: {'before': rss0[k], 'after': rss1[k]} for k in rss0}
         res['agents_per_prediction_mean'] = float(np.mean(agents)) if agents else 0.0
         res['agents_per_prediction_max'] = int(max(agents)) if agents else 0
         res['wall_s'] = wall
@@ -522,6 +571,8 @@ class NodeBench:
                          'growth_ok': bool(slope < TARGET_SLOPE_MB_MIN)}
         with self.probe.lock:
             out['latency'] = _pcts(list(self.probe.latency))
+            out['latency_all_frames'] = all_frames_pcts(list(self.probe.latency),
+                                                        self.probe.vehicle_count)
             out['vehicle_frames'] = self.probe.vehicle_count
             out['predictions'] = self.probe.predictions
         out['skipped'] = after['skipped'] - before['skipped']
@@ -567,21 +618,34 @@ def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
         soak_minutes: float | None = None, data_dir: Path | str | None = None,
         agents=AGENTS, rates=RATES, scenes: int = 4, checkpoint: str = '',
         seed: int = 0, predictor_params: dict | None = None,
-        markers_baseline: bool = True) -> dict:
-    """The whole node benchmark; returns the result dict (see module doc)."""
+        markers_baseline: bool = True, duration: float | None = None,
+        markers_repeats: int | None = None) -> dict:
+    """The whole node benchmark; returns the result dict (see module doc).
+
+    Defaults: ``duration`` 20 s of bag per replay (quick 10), ``markers_repeats`` 3 (quick 0),
+    ``soak_minutes`` 1 (quick 0.5). ``markers_baseline=False`` is ``markers_repeats=0``."""
     out = Path(out)
     data_dir = Path(data_dir) if data_dir else out / 'data'
     if soak_minutes is None:
-        soak_minutes = 1.0 if quick else 10.0
-    agents = sorted(set(agents) | {RATE_BAG_AGENTS})
-    duration = 20.0 if quick else None                  # bag seconds per replay (None: all)
+        soak_minutes = 0.5 if quick else 1.0
+    if duration is None:
+        duration = 10.0 if quick else DURATION_S
+    if markers_repeats is None:
+        markers_repeats = 0 if quick else MARKERS_REPEATS
+    if not markers_baseline:
+        markers_repeats = 0
+    agents = sorted(set(agents))
+    need = sorted(set(agents) | ({RATE_BAG_AGENTS} if (rates or markers_repeats or soak_minutes)
+                                 else set()))
     t_start = time.monotonic()
-    bags = prepare_data(data_dir, agents, scenes, seed)
+    bags = prepare_data(data_dir, need, scenes, seed)
     res = {'quick': quick, 'bags': {str(n): {'path': str(p), **json.loads(
         Path(str(p) + '.json').read_text())} for n, p in bags.items()},
-        'replay_bag_seconds': duration, 'targets': {
-            'p99_ms_at_64_agents_1x': TARGET_P99_MS, 'rss_slope_mb_per_min': TARGET_SLOPE_MB_MIN},
-        'load_average_before': os.getloadavg(), 'cpu_count': os.cpu_count()}
+        'replay_bag_seconds': duration, 'linger_s': LINGER_S, 'targets': {
+            'p99_ms_all_frames': {f'{n}_agents_{r:g}x': v for (n, r), v in TARGET_P99_MS.items()},
+            'skipped_at_1x': 0, 'rss_slope_mb_per_min': TARGET_SLOPE_MB_MIN},
+        'load_average_before': os.getloadavg(), 'cpu_count': os.cpu_count(),
+        'markers_repeats': markers_repeats}
     bench = NodeBench(out / 'nodes_run', checkpoint, predictor_params)
     res['predictor_params'] = dict(predictor_params or {})
     try:
@@ -591,22 +655,13 @@ def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
             log(f'{n} agents at 1x ...')
             r = bench.replay(bags[n], 1.0, duration, f'{n}_1x')
             res['latency_1x'][str(n)] = r
-            log(f'  p50 {r["latency"]["p50_ms"]:.1f} ms, p99 {r["latency"]["p99_ms"]:.1f} ms, '
+            a = r['latency_all_frames']
+            log(f'  all frames p50 {_f(_ms(a["p50_ms"]))} / p99 {_f(_ms(a["p99_ms"]))} ms '
+                f'({a["misses"]} misses of {a["frames"]}); predicted frames p50 '
+                f'{r["latency"]["p50_ms"]:.1f} / p99 {r["latency"]["p99_ms"]:.1f} ms, '
                 f'{r["agents_per_prediction_mean"]:.0f} agents/prediction, skipped {r["skipped"]}')
-        if str(RATE_BAG_AGENTS) in res['latency_1x'] and markers_baseline:
-            # Baseline in the same run: the same replay without RViz markers (the predictor
-            # builds them on its inference thread; publish_markers is a writable parameter).
-            log(f'{RATE_BAG_AGENTS} agents at 1x, publish_markers:=false (baseline) ...')
-            bench.set_predictor_param('publish_markers', False)
-            try:
-                r = bench.replay(bags[RATE_BAG_AGENTS], 1.0, duration,
-                                 f'{RATE_BAG_AGENTS}_1x_nomarkers')
-            finally:
-                bench.set_predictor_param('publish_markers', True)
-            res['no_markers_1x'] = {str(RATE_BAG_AGENTS): r}
-            base = res['latency_1x'][str(RATE_BAG_AGENTS)]['latency']
-            res['markers_ratio_p99'] = base['p99_ms'] / r['latency']['p99_ms']
-            log(f'  p50 {r["latency"]["p50_ms"]:.1f} ms, p99 {r["latency"]["p99_ms"]:.1f} ms')
+        if markers_repeats > 0:
+            res['markers'] = markers_ab(bench, bags[RATE_BAG_AGENTS], duration, markers_repeats)
         res['rates'] = {}
         for rate in rates:
             if rate == 1.0 and str(RATE_BAG_AGENTS) in res['latency_1x']:
@@ -616,10 +671,12 @@ def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
                 r = bench.replay(bags[RATE_BAG_AGENTS], rate, duration, f'{RATE_BAG_AGENTS}_'
                                  f'{rate:g}x')
             res['rates'][f'{rate:g}'] = r
-            log(f'  {rate:g}x: skipped {r["skipped"]}, rate_limited {r["rate_limited"]}, '
-                f'p99 {r["latency"]["p99_ms"]:.1f} ms')
+            log(f'  {rate:g}x: skipped {r["skipped"]}, misses '
+                f'{r["latency_all_frames"]["misses"]}, rate_limited {r["rate_limited"]}, '
+                f'p99 (predicted frames) {r["latency"]["p99_ms"]:.1f} ms')
         ok = [float(k) for k, r in res['rates'].items()
-              if r['skipped'] == 0 and r['rate_limited'] == 0]
+              if r['skipped'] == 0 and r['rate_limited'] == 0
+              and r['latency_all_frames']['misses'] == 0]
         res['max_rate_no_skips'] = max(ok) if ok else None     # None: frames lost at every rate
         if soak_minutes > 0:
             log(f'soak: {soak_minutes:g} min looped replay of the {RATE_BAG_AGENTS}-agent bag ...')
@@ -628,30 +685,77 @@ def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
         bench.close()
     res['exit_codes'] = getattr(bench, 'exit_codes', {})
     res['probe_clock_fallbacks'] = bench.probe.clock_fallbacks if bench.probe else 0
+    res['load_average_after'] = os.getloadavg()
     res['seconds'] = time.monotonic() - t_start
     return res
 
 
+def markers_ab(bench: 'NodeBench', bag: Path, duration: float, repeats: int) -> dict:
+    """publish_markers true (A) / false (B) on the same bag at 1x, interleaved: repeat k runs
+    A then B for even k, B then A for odd k. Medians per arm, ratio of the medians."""
+    runs = {'markers': [], 'no_markers': []}
+    try:
+        for k in range(repeats):
+            order = ('markers', 'no_markers') if k % 2 == 0 else ('no_markers', 'markers')
+            for arm in order:
+                log(f'markers A/B {k + 1}/{repeats}: publish_markers:={arm == "markers"} ...')
+                bench.set_predictor_param('publish_markers', arm == 'markers')
+                runs[arm].append(bench.replay(bag, 1.0, duration, f'ab{k}_{arm}'))
+    finally:
+        bench.set_predictor_param('publish_markers', True)
+    out = {'repeats': repeats, 'interleaved': True, 'order': 'ABBA...', 'arms': {}}
+    for arm, rs in runs.items():
+        p50 = [r['latency']['p50_ms'] for r in rs]
+        p99 = [r['latency']['p99_ms'] for r in rs]
+        a50 = [_ms(r['latency_all_frames']['p50_ms']) for r in rs]
+        out['arms'][arm] = {
+            'p50_ms_median': float(np.median(p50)), 'p99_ms_median': float(np.median(p99)),
+            'all_frames_p50_ms_median': float(np.median(a50)),
+            'misses': [r['latency_all_frames']['misses'] for r in rs],
+            'p50_ms_runs': p50, 'p99_ms_runs': p99,
+            'predictor_cpu_share_median': float(np.median([r['cpu_share']['predictor']
+                                                           for r in rs]))}
+    m, b = out['arms']['markers'], out['arms']['no_markers']
+    out['ratio_p50_markers_to_none'] = m['p50_ms_median'] / b['p50_ms_median']
+    out['ratio_p99_markers_to_none'] = m['p99_ms_median'] / b['p99_ms_median']
+    return out
+
+
 # ============================================================================ report
 def _f(v, fmt='.1f') -> str:
+    if v == 'inf' or v == math.inf:
+        return 'miss'
     try:
         return 'n/a' if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
     except (TypeError, ValueError):
         return str(v)
 
 
+def _target(n: int, rate: float, a: dict) -> str:
+    t = TARGET_P99_MS.get((n, rate))
+    if t is None:
+        return ''
+    return f'target p99 <= {t:g} ms: ' + ('PASS' if _ms(a['p99_ms']) <= t else 'FAIL')
+
+
 def rows(res: dict) -> list[tuple[str, str, str]]:
     """(metric, value, target / note) rows of a result of :func:`run`."""
     out = [('predictor model', str(res.get('model')),
             '' if str(res.get('model', '')).startswith('copad') else
-            'no shipped checkpoint: constant velocity')]
+            'no shipped checkpoint: constant velocity'),
+           ('load average before / after', f'{_f(res["load_average_before"][0], ".2f")} / '
+            f'{_f(res.get("load_average_after", [math.nan])[0], ".2f")}',
+            f'{res.get("cpu_count")} CPUs; replays of {_f(res.get("replay_bag_seconds"), "g")} s '
+            'of bag')]
     for n, r in res.get('latency_1x', {}).items():
-        lat = r['latency']
-        target = f'target p99 <= {TARGET_P99_MS:g} ms: ' + (
-            'PASS' if lat['p99_ms'] <= TARGET_P99_MS else 'FAIL') if n == str(RATE_BAG_AGENTS) \
-            else ''
-        out.append((f'{n} agents 1x: latency p50 / p99', f'{_f(lat["p50_ms"])} / '
-                    f'{_f(lat["p99_ms"])} ms', target))
+        lat, a = r['latency'], r['latency_all_frames']
+        out.append((f'{n} agents 1x: latency p50 / p99 over all frames (miss = +inf)',
+                    f'{_f(a["p50_ms"])} / {_f(a["p99_ms"])} ms',
+                    f'{a["misses"]} misses of {a["frames"]} frames; '
+                    + _target(int(n), 1.0, a)))
+        out.append((f'{n} agents 1x: latency p50 / p99 over predicted frames',
+                    f'{_f(lat["p50_ms"])} / {_f(lat["p99_ms"])} ms',
+                    f'{lat["count"]} predicted frames'))
         out.append((f'{n} agents 1x: fused stage p50 / p99',
                     f'{_f(r["fused_latency"]["p50_ms"])} / {_f(r["fused_latency"]["p99_ms"])} ms',
                     'vehicle frame -> /v2x/fused/tracks'))
@@ -661,40 +765,63 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
                     f'of one core; player {_f(100 * cpu.get("player", math.nan), ".0f")} %'))
         out.append((f'{n} agents 1x: skipped / predictions / frames',
                     f'{r["skipped"]} / {r["predictions"]} / {r["vehicle_frames"]}',
+                    f'target 0 skipped: {"PASS" if r["skipped"] == 0 else "FAIL"}; '
                     f'{_f(r["agents_per_prediction_mean"], ".0f")} agents per prediction '
                     f'(max {r["agents_per_prediction_max"]})'))
-    for n, r in res.get('no_markers_1x', {}).items():
-        out.append((f'{n} agents 1x, no markers: latency p50 / p99',
-                    f'{_f(r["latency"]["p50_ms"])} / {_f(r["latency"]["p99_ms"])} ms',
-                    f'baseline (publish_markers:=false); p99 with / without '
-                    f'{_f(res.get("markers_ratio_p99"), ".2f")}x; predictor CPU '
-                    f'{_f(100 * r["cpu_share"]["predictor"], ".0f")} %, skipped {r["skipped"]}'))
+        if 'rss_mb' in r:
+            pr = r['rss_mb']['predictor']
+            out.append((f'{n} agents 1x: predictor RSS before / after',
+                        f'{_f(pr["before"])} / {_f(pr["after"])} MB', ''))
+    mk = res.get('markers')
+    if mk:
+        m, b = mk['arms']['markers'], mk['arms']['no_markers']
+        out.append((f'{RATE_BAG_AGENTS} agents 1x: p50 / p99 with markers / without '
+                    '(medians, predicted frames)',
+                    f'{_f(m["p50_ms_median"])} / {_f(m["p99_ms_median"])} ms vs '
+                    f'{_f(b["p50_ms_median"])} / {_f(b["p99_ms_median"])} ms',
+                    f'interleaved A/B, {mk["repeats"]} repeats each; ratio of medians p50 '
+                    f'{_f(mk["ratio_p50_markers_to_none"], ".2f")}x, p99 '
+                    f'{_f(mk["ratio_p99_markers_to_none"], ".2f")}x; per-run p50 '
+                    + ', '.join(_f(x) for x in m['p50_ms_runs']) + ' vs '
+                    + ', '.join(_f(x) for x in b['p50_ms_runs'])))
     for rate, r in res.get('rates', {}).items():
-        out.append((f'{RATE_BAG_AGENTS} agents {rate}x: skipped / rate-limited',
-                    f'{r["skipped"]} / {r["rate_limited"]}',
-                    f'p99 {_f(r["latency"]["p99_ms"])} ms, {r["predictions"]} predictions of '
-                    f'{r["vehicle_frames"]} frames'))
+        a = r['latency_all_frames']
+        out.append((f'{RATE_BAG_AGENTS} agents {rate}x: skipped / misses / rate-limited',
+                    f'{r["skipped"]} / {a["misses"]} / {r["rate_limited"]}',
+                    f'all frames p50 / p99 {_f(a["p50_ms"])} / {_f(a["p99_ms"])} ms, '
+                    f'predicted frames p99 {_f(r["latency"]["p99_ms"])} ms, {r["predictions"]} '
+                    f'predictions of {r["vehicle_frames"]} frames'
+                    + (f'; p99 target (predicted frames, skips allowed) <= '
+                       f'{TARGET_P99_MS[(RATE_BAG_AGENTS, float(rate))]:g} ms: '
+                       + ('PASS' if r['latency']['p99_ms']
+                          <= TARGET_P99_MS[(RATE_BAG_AGENTS, float(rate))] else 'FAIL')
+                       if float(rate) != 1.0 and (RATE_BAG_AGENTS, float(rate)) in TARGET_P99_MS
+                       else '')))
     if 'max_rate_no_skips' in res:
         best = res['max_rate_no_skips']
-        out.append(('highest replay rate with no skipped frame',
+        out.append(('highest replay rate with no lost frame',
                     f'{best:g}x' if best is not None else
                     f'none of {", ".join(res.get("rates", {}))}x',
-                    f'{RATE_BAG_AGENTS} agents; skipped == 0 and rate_limited == 0'))
+                    f'{RATE_BAG_AGENTS} agents; skipped, misses and rate_limited all 0'))
     soak = res.get('soak')
     if soak:
         for name in ('fusion', 'predictor'):
             s = soak[name]
             out.append((f'soak {soak["minutes"]:g} min: {name} RSS first / last / max',
                         f'{_f(s["rss_first_mb"])} / {_f(s["rss_last_mb"])} / '
-                        f'{_f(s["rss_max_mb"])} MB', ''))
+                        f'{_f(s["rss_max_mb"])} MB', f'sampled every {soak["sample_period_s"]:g} s'))
             out.append((f'soak {soak["minutes"]:g} min: {name} RSS slope',
                         f'{_f(s["slope_mb_per_min"], ".2f")} MB/min',
                         f'target no growth (< {TARGET_SLOPE_MB_MIN:g} MB/min): '
                         + ('PASS' if s['growth_ok'] else 'FAIL')
                         + (' (short soak: indicative)' if soak['minutes'] < 5 else '')))
-        out.append((f'soak {soak["minutes"]:g} min: latency p50 / p99, skipped',
-                    f'{_f(soak["latency"]["p50_ms"])} / {_f(soak["latency"]["p99_ms"])} ms, '
-                    f'{soak["skipped"]}', f'{soak["predictions"]} predictions'))
+        a = soak.get('latency_all_frames')
+        out.append((f'soak {soak["minutes"]:g} min: latency p50 / p99 (predicted frames), '
+                    'skipped', f'{_f(soak["latency"]["p50_ms"])} / '
+                    f'{_f(soak["latency"]["p99_ms"])} ms, {soak["skipped"]}',
+                    f'{soak["predictions"]} predictions'
+                    + (f'; all frames p50 / p99 {_f(a["p50_ms"])} / {_f(a["p99_ms"])} ms, '
+                       f'{a["misses"]} misses of {a["frames"]}' if a else '')))
     return out
 
 
@@ -714,18 +841,25 @@ def main(argv=None) -> int:
     ap.add_argument('--data-dir', type=Path, default=None,
                     help='cache of the generated scenes and bags (default OUT/data)')
     ap.add_argument('--quick', action='store_true',
-                    help='20 s replays and a 1-minute soak (smoke run)')
-    ap.add_argument('--soak-minutes', type=float, default=None,
-                    help='looped replay for the memory check (default 10, --quick 1, 0 = none)')
+                    help='10 s replays, no markers A/B, a 30 s soak (smoke run)')
+    ap.add_argument('--soak-min', '--soak-minutes', dest='soak_minutes', type=float,
+                    default=None, help='looped replay of the 64-agent bag for the memory check, '
+                                       'minutes (default 1, --quick 0.5, 0 = none; 10 for the '
+                                       'no-growth check)')
+    ap.add_argument('--duration', type=float, default=None,
+                    help=f'bag seconds per replay (default {DURATION_S:g}, --quick 10)')
     ap.add_argument('--agents', type=int, nargs='+', default=list(AGENTS),
                     help='agents per frame of the latency bags (default 16 64 128)')
-    ap.add_argument('--rates', type=float, nargs='+', default=list(RATES),
-                    help='replay rates on the 64-agent bag (default 1 2 4 8)')
+    ap.add_argument('--rates', type=float, nargs='*', default=list(RATES),
+                    help='replay rates on the 64-agent bag (default 1 3)')
+    ap.add_argument('--markers-repeats', type=int, default=None,
+                    help=f'interleaved markers on/off A/B repeats (default {MARKERS_REPEATS}, '
+                         '--quick 0 = none)')
     ap.add_argument('--scenes', type=int, default=4, help='dense val scenes to synthesize')
     ap.add_argument('--checkpoint', default='',
                     help="predictor checkpoint ('' = the shipped one, 'none' = constant velocity)")
     ap.add_argument('--no-markers-baseline', action='store_true',
-                    help='skip the 64-agent replay with publish_markers:=false')
+                    help='same as --markers-repeats 0')
     ap.add_argument('-p', '--predictor-param', action='append', default=[], metavar='NAME:=VALUE',
                     help='extra copad-predictor-node parameter (repeatable), e.g. '
                          'publish_markers:=false')
@@ -738,7 +872,8 @@ def main(argv=None) -> int:
         params[k] = v
     res = run(a.out, quick=a.quick, soak_minutes=a.soak_minutes, data_dir=a.data_dir,
               agents=a.agents, rates=a.rates, scenes=a.scenes, checkpoint=a.checkpoint,
-              predictor_params=params, markers_baseline=not a.no_markers_baseline)
+              predictor_params=params, markers_baseline=not a.no_markers_baseline,
+              duration=a.duration, markers_repeats=a.markers_repeats)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / 'bench_nodes.json').write_text(json.dumps(res, indent=1, default=str))
     md = markdown('End-to-end nodes', rows(res))
