@@ -5,9 +5,13 @@
    (separate processes started by ``copad-launch``, in an isolated ROS domain), records
    ``/v2x/predictions`` with the fused and vehicle streams - once cooperative (vehicle +
    roadside), once vehicle-only (the roadside topic remapped away).
-2. Scores the recorded predictions against the bag's ground truth (minADE / minFDE / MR at K=6):
-   CoPAD vs constant velocity (replayed offline over the same recorded fused stream),
-   cooperative vs vehicle-only; and the recorded fused streams themselves (completeness, RMSE).
+2. Scores the recorded predictions against the bag's truth (``--truth ground-truth``, default:
+   the synthesizer's noise-free futures; ``vehicle-side``: the vehicle-side future of the played
+   /v2x/vehicle/tracks) with ``copad_predictor.stream_eval.compare`` (minADE / minFDE / MR at
+   K=6, per class, jerk, stationary agents, Brier score): CoPAD vs constant velocity (replayed
+   offline over the same recorded fused stream) on the SAME frames and agents (a frame the node
+   skipped is left out for both, and counted), cooperative vs vehicle-only; scenes from the bag's
+   scene table (``copad_bag.scenes``); and the recorded fused streams (completeness, RMSE).
 3. Prints the table and the end-to-end latency (vehicle stamp received -> prediction received,
    p50/p99), and writes build/demo/{results.json,results.md,demo.png}.
 Exits non-zero when a step did not produce what it should; it never reports work it did not do.
@@ -25,6 +29,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def shown(path: Path) -> Path:
+    """``path`` relative to the repository when inside it (``--out`` may be anywhere)."""
+    p = Path(path).resolve()
+    return p.relative_to(ROOT) if p.is_relative_to(ROOT) else p
 
 
 def run_pipeline(bag: Path, out: Path, env: dict, *, vehicle_only: bool, rate: float,
@@ -47,7 +57,7 @@ def run_pipeline(bag: Path, out: Path, env: dict, *, vehicle_only: bool, rate: f
     with open(log, 'w') as f:
         proc = subprocess.run(argv, env=env, stdout=f, stderr=subprocess.STDOUT, timeout=timeout)
     print(f'  {"vehicle-only" if vehicle_only else "cooperative"} run: {time.monotonic() - t0:.0f} s '
-          f'(log {log.relative_to(ROOT)})')
+          f'(log {shown(log)})')
     if proc.returncode != 0:
         raise SystemExit(f'demo: copad-launch failed with exit code {proc.returncode}; see {log}')
     if not (record / 'metadata.yaml').exists():
@@ -71,17 +81,20 @@ def load_run(record: Path):
     return preds, fused, vehicle
 
 
-def load_truth(bag: Path):
+def load_truth(bag: Path, truth: str = 'ground-truth'):
+    """(truth frames in bag order, one map per scene in scene order, the bag's scene table)."""
     from copad_bag.reader import Bag
     from copad_msgs_py import convert
-    gt, maps = [], []          # one map per scene, in scene order
+    topic_of = {'ground-truth': '/v2x/ground_truth/tracks', 'vehicle-side': '/v2x/vehicle/tracks'}
+    frames, maps = [], []
     with Bag(bag) as b:
-        for topic, _, msg in b.messages(['/v2x/ground_truth/tracks', '/v2x/map']):
+        scenes = b.scenes()
+        for topic, _, msg in b.messages([topic_of[truth], '/v2x/map']):
             if topic == '/v2x/map':
                 maps.append(convert.lane_map_to_lanes(msg))
             else:
-                gt.append(convert.track_array_to_arrays(msg, strict=False))
-    return gt, maps
+                frames.append(convert.track_array_to_arrays(msg, strict=False))
+    return frames, maps, scenes
 
 
 def latency_ms(preds, vehicle_recv) -> dict:
@@ -93,27 +106,32 @@ def latency_ms(preds, vehicle_recv) -> dict:
             'count': int(a.size)}
 
 
-def plot(path: Path, preds, fused, gt_frames, maps, n: int = 3) -> None:
+def plot(path: Path, preds, fused, gt_frames, maps, scenes=None, truth='ground-truth',
+         n: int = 3) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    from copad_predictor.stream_eval import GroundTruth
-    gt = GroundTruth(gt_frames)
-    by_stamp = {p.stamp_ns: p for _, p in preds}
-    stamps = [s for s in gt.official_stamps() if s in by_stamp][:n]
-    if not stamps:
-        raise SystemExit('demo: no prediction at an evaluation stamp to plot')
-    fused_by = {f.stamp_ns: f for f in fused}
-    fig, axes = plt.subplots(1, len(stamps), figsize=(6 * len(stamps), 6), squeeze=False)
-    for ax, s in zip(axes[0], stamps):
-        p, f = by_stamp[s], fused_by[s]
+    from copad_predictor.stream_eval import GroundTruth, assign_scenes
+    gt = GroundTruth(gt_frames, scenes, kind=truth)
+    pl = [p for _, p in preds]
+    by_key = {(k, p.stamp_ns): p for k, p in zip(assign_scenes([p.stamp_ns for p in pl],
+                                                               gt.scenes), pl)}
+    fused_by = {(k, f.stamp_ns): f for k, f in zip(assign_scenes([f.stamp_ns for f in fused],
+                                                                 gt.scenes), fused)}
+    keys = [key for key in gt.official() if key in by_key and key in fused_by][:n]
+    if not keys:
+        print(f'demo: no prediction at an evaluation stamp to plot ({len(pl)} predictions '
+              f'recorded); {path.name} not written', file=sys.stderr)
+        return
+    fig, axes = plt.subplots(1, len(keys), figsize=(6 * len(keys), 6), squeeze=False)
+    for ax, (scene, s) in zip(axes[0], keys):
+        p, f = by_key[(scene, s)], fused_by[(scene, s)]
         centre = f.position[:, :2].mean(axis=0)
-        scene = next(k for k, seg in enumerate(gt.segments) if s in seg)
         for lane in maps[scene] if scene < len(maps) else []:
             c = np.asarray(lane.centerline)
             ax.plot(c[:, 0] - centre[0], c[:, 1] - centre[1], color='0.8', lw=0.8, zorder=0)
-        hist = [g for g in fused if s - 5 * 10**9 < g.stamp_ns <= s]
+        hist = [g for (k2, t), g in fused_by.items() if k2 == scene and s - 5 * 10**9 < t <= s]
         for i, fid in enumerate(p.track_id.tolist()):
             xy = np.array([g.position[g.id == fid][0, :2] for g in hist if (g.id == fid).any()])
             ax.plot(xy[:, 0] - centre[0], xy[:, 1] - centre[1], color='green', lw=1.5)
@@ -122,9 +140,10 @@ def plot(path: Path, preds, fused, gt_frames, maps, n: int = 3) -> None:
                         color='tab:blue', lw=1.0, alpha=0.25 + 0.75 * float(p.probability[i, k]))
             j = np.flatnonzero(f.id == fid)
             if j.size:
-                agent = gt.resolve(s, int(f.vehicle_track_id[j[0]]), int(f.roadside_track_id[j[0]]))
+                agent = gt.resolve(s, int(f.vehicle_track_id[j[0]]), int(f.roadside_track_id[j[0]]),
+                                   scene=scene)
                 if agent is not None:
-                    fut, valid = gt.future(s, agent)
+                    fut, valid = gt.future(s, agent, scene)
                     ax.plot(fut[valid, 0] - centre[0], fut[valid, 1] - centre[1], color='red', lw=1.2)
         ax.set_title(f'stamp {s / 1e9:.1f} s: {len(p)} agents')
         ax.set_aspect('equal')
@@ -147,12 +166,15 @@ def main(argv=None) -> int:
     ap.add_argument('--rate', type=float, default=1.0, help='replay rate of the cooperative run')
     ap.add_argument('--vehicle-only-rate', type=float, default=1.0)
     ap.add_argument('--checkpoint', help='predictor checkpoint (default: the shipped one)')
+    ap.add_argument('--truth', choices=('ground-truth', 'vehicle-side'), default='ground-truth',
+                    help='score against the synthesizer\'s noise-free futures (default) or the '
+                         'vehicle-side future of the played /v2x/vehicle/tracks')
     args = ap.parse_args(argv)
 
     from copad_bag.fusion_score import score_recorded_fusion
     from copad_predictor.inference import Forecaster
     from copad_predictor.live import replay
-    from copad_predictor.stream_eval import evaluate
+    from copad_predictor.stream_eval import accounting_lines, compare
     from copad_testing.isolation import DomainLease, isolated_env
 
     from copad_testing.nodes import sample_bag
@@ -162,7 +184,7 @@ def main(argv=None) -> int:
         raise SystemExit(f'demo: {exc} (run `make sample-bag`)') from exc
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    print(f'demo: playing {bag.relative_to(ROOT) if bag.is_relative_to(ROOT) else bag}')
+    print(f'demo: playing {shown(bag)}')
     with DomainLease() as lease:
         env = isolated_env(lease.domain_id, out / 'ros_log')
         print(f'  isolated ROS domain {lease.domain_id}, localhost discovery')
@@ -175,8 +197,10 @@ def main(argv=None) -> int:
         vonly = run_pipeline(bag, out, env, vehicle_only=True, rate=args.vehicle_only_rate,
                              checkpoint=args.checkpoint, timeout=timeout)
 
-    gt, maps = load_truth(bag)
-    results = {'bag': str(bag), 'runs': {}}
+    gt, maps, scenes = load_truth(bag, args.truth)
+    if not gt:
+        raise SystemExit(f'demo: the bag has no {args.truth} frames to score against ({bag})')
+    results = {'bag': str(bag), 'truth': args.truth, 'runs': {}}
     rows = []
     for name, record in (('cooperative', coop), ('vehicle-only', vonly)):
         preds, fused, vehicle = load_run(record)
@@ -184,40 +208,64 @@ def main(argv=None) -> int:
             raise SystemExit(f'demo: the {name} run recorded no predictions ({record})')
         model = preds[0][1].model
         pa = [p for _, p in preds]
-        res_model = evaluate(pa, fused, gt)
-        res_cv = evaluate(replay(fused, Forecaster('none')), fused, gt)
+        res = compare({'node': pa, 'constant_velocity': replay(fused, Forecaster('none'))},
+                      fused, gt, truth=args.truth, scenes=scenes)
+        res_model, res_cv = res['methods']['node'], res['methods']['constant_velocity']
         lat = latency_ms(preds, vehicle)
         fusion_quality = score_recorded_fusion(bag, fused)
         results['runs'][name] = {'model': model, 'predictions': len(pa), 'fused_frames': len(fused),
                                  'model_metrics': res_model, 'cv_metrics': res_cv,
+                                 'evaluation': {k: v for k, v in res.items() if k != 'methods'},
                                  'latency': lat, 'fusion_quality': fusion_quality}
-        rows.append((name, model, res_model, res_cv, fusion_quality))
+        rows.append((name, model, res_model, res_cv, fusion_quality, res))
         if name == 'cooperative':
-            plot(out / 'demo.png', preds, fused, gt, maps)
+            plot(out / 'demo.png', preds, fused, gt, maps, scenes, args.truth)
 
     md = ['| fusion | predictor | target minADE | minFDE | MR | n | all-agents minADE | minFDE '
           '| MR | n |', '|---|---|---|---|---|---|---|---|---|---|']
-    for name, model, rm, rc, _ in rows:
+    for name, model, rm, rc, *_ in rows:
         md.append(f'| {name} | {model} (node, recorded) | {fmt(rm["target"])} | {fmt(rm["all"])} |')
         md.append(f'| {name} | constant velocity (replayed offline) | {fmt(rc["target"])} | '
                   f'{fmt(rc["all"])} |')
+    md += ['', '| fusion | predictor | class | all-agents minADE | minFDE | MR | n | '
+           'jerk best mode / truth [m/s^3] | stationary n | median best / top-prob FD [m] | '
+           'Brier |', '|---|---|---|---|---|---|---|---|---|---|---|']
+    for name, model, rm, rc, *_ in rows:
+        for label, r in ((f'{model} (node)', rm), ('constant velocity', rc)):
+            for cls, m in [('all classes', r['details']['all'])] + list(
+                    r['per_class']['all'].items()):
+                if m['count']:
+                    md.append(f'| {name} | {label} | {cls} | {fmt(m)} | '
+                              f'{m["jerk_best_mode"]:.2f} / {m["jerk_true"]:.2f} | '
+                              f'{m["stationary_count"]} | {m["stationary_median_best_fd"]:.2f} / '
+                              f'{m["stationary_median_top_fd"]:.2f} | {m["brier_best_mode"]:.3f} |')
+    md.append('')
+    for name, *_, res in rows:
+        md += [f'{name}: ' + line for line in accounting_lines(res)]
     md += ['', '| fused stream (node output) | completeness | position RMSE [m] | ID switches | '
            'false tracks | wrong merges |', '|---|---|---|---|---|---|']
-    for name, *_, q in rows:
+    for name, *_, q, _ in rows:
         md.append(f'| {name} | {q["completeness"]:.3f} | {q["rmse"]:.3f} | {q["id_switches"]} | '
                   f'{q["false_tracks"]} | {q["wrong_merges"]} |')
     lat = results['runs']['cooperative']['latency']
     md.append('')
     md.append(f'End-to-end latency (vehicle frame received -> prediction received, cooperative '
               f'run, {lat["count"]} frames): p50 {lat["p50_ms"]:.1f} ms, p99 {lat["p99_ms"]:.1f} ms')
-    md.append('Ground truth: the synthesizer\'s noise-free futures; evaluated at the last history '
-              'step of every scene of the bag.')
+    md.append(f'Truth: {rows[0][5]["ground_truth"]}; evaluated at the last history step of every '
+              'scene of the bag (its copad_bag.scenes table), the node and constant velocity on '
+              'the same frames and agents.')
     text = '\n'.join(md)
     (out / 'results.md').write_text(text + '\n')
     (out / 'results.json').write_text(json.dumps(results, indent=2, default=float))
     print()
     print(text)
-    print(f'\nwrote {(out / "results.md").relative_to(ROOT)}, results.json, demo.png')
+    unscored = [name for name, *_, res in rows if res['frames'] == 0]
+    if unscored:
+        print(f'\ndemo: no evaluation frame scored in the {", ".join(unscored)} run(s): the node '
+              'predicted none of the scenes\' evaluation stamps (too slow on this machine? try '
+              '--rate 0.5)', file=sys.stderr)
+        return 1
+    print(f'\nwrote {shown(out / "results.md")}, results.json, demo.png')
     return 0
 
 

@@ -2,12 +2,15 @@
 
     copad-ablate --data DIR --out DIR [--epochs 2] [--config YAML] [--set key=value ...]
                  [--rows NAME ...] [--max-train-scenes N] [--max-val-scenes N] [--seed S]
+                 [--truth vehicle-side|ground-truth]
 
 Each row is the base config plus the row's switches (fusion / pta / mode_attention /
 num_anchors), trained with copad-train's loop into ``OUT/<row>/`` and evaluated on the val split
 (the row's best checkpoint). ``OUT/ablation.md`` and ``OUT/ablation.json`` are rewritten after
 every row, so a partial run keeps its finished rows; rows whose ``OUT/<row>/result.json`` exists
-are not retrained unless ``--force``.
+are not retrained unless ``--force``. The evaluation is copad-eval's (``--truth`` as there,
+default the vehicle-side future); each row records the truth, the scenes, and the targets scored
+and dropped with the reason.
 """
 from __future__ import annotations
 
@@ -62,11 +65,26 @@ def table(results: list[dict]) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def accounting(results: list[dict]) -> str:
+    """What each row scored: the truth, scenes, candidates / scored / dropped with the reasons
+    (rows share the val scenes; their agent sets differ by fusion mode)."""
+    from .evaluate import accounting_lines
+    lines = []
+    for r in results:
+        if 'error' in r or 'candidates' not in r:
+            continue
+        res = {'ground_truth': r['ground_truth'], 'truth': r.get('truth'),
+               'num_scenes': r['num_val_scenes'], 'scenes_dropped': r.get('scenes_dropped', {}),
+               'candidates': r['candidates'], 'scored': r['scored'], 'dropped': r['dropped']}
+        lines.append(f"Row {r['row']}: " + ' '.join(accounting_lines(res)))
+    return ('\n'.join(f'- {x}' for x in lines) + '\n\n') if lines else ''
+
+
 def run_row(name, overrides, paper, args, base: CoPADConfig) -> dict:
     from .checkpoint import load_model
     from .data.batch import collate
     from .data.dataset import SceneDataset
-    from .evaluate import evaluate_model
+    from .evaluate import eval_config, evaluate_model, scenes_for_truth
     from .model import count_parameters
     from .train import parser as train_parser, train
 
@@ -89,15 +107,21 @@ def run_row(name, overrides, paper, args, base: CoPADConfig) -> dict:
     ckpt = row_dir / 'best.pt' if (row_dir / 'best.pt').is_file() else row_dir / 'last.pt'
     device = 'cuda' if torch.cuda.is_available() else 'cpu'
     model, cfg, _ = load_model(ckpt, map_location=device)
-    ds = SceneDataset(args.data, 'val', cfg, cache_dir=args.cache_dir,
-                      max_scenes=args.max_val_scenes)
+    from copad_dataset.layout import list_scenes
+    ids = list_scenes(args.data, 'val')
+    ids = ids[:args.max_val_scenes] if args.max_val_scenes else ids
+    ids, scenes_dropped = scenes_for_truth(args.data, 'val', ids, args.truth)
+    ecfg = eval_config(cfg, args.truth)
+    ds = SceneDataset(args.data, 'val', ecfg, cache_dir=args.cache_dir, scene_ids=ids)
     loader = torch.utils.data.DataLoader(ds, batch_size=cfg.batch_size, collate_fn=collate)
-    res = evaluate_model(model, loader, cfg, device, baseline=True)
+    res = evaluate_model(model, loader, ecfg, device, baseline=True, truth=args.truth)
     return {'row': name, 'overrides': overrides, 'config': cfg.to_dict(), 'paper': paper,
             'params': count_parameters(model), 'metrics': res['model'],
             'constant_velocity': res['constant_velocity'], 'ground_truth': res['ground_truth'],
-            'num_val_scenes': res['num_scenes'], 'epochs': args.epochs, 'train_s': train_s,
-            'checkpoint': str(ckpt)}
+            'truth': res['truth'], 'num_val_scenes': res['num_scenes'],
+            'scenes_dropped': scenes_dropped, 'candidates': res['candidates'],
+            'scored': res['scored'], 'dropped': res['dropped'], 'definitions': res['definitions'],
+            'epochs': args.epochs, 'train_s': train_s, 'checkpoint': str(ckpt)}
 
 
 def main(argv=None) -> int:
@@ -114,6 +138,8 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--cache-dir')
     ap.add_argument('--threads', type=int, default=0)
+    ap.add_argument('--truth', choices=('vehicle-side', 'ground-truth'), default='vehicle-side',
+                    help='the future the rows are scored against (as copad-eval)')
     ap.add_argument('--force', action='store_true', help='retrain rows that have a result')
     args = ap.parse_args(argv)
 
@@ -147,7 +173,7 @@ def main(argv=None) -> int:
               f'{args.epochs} epoch(s) per row; metrics on the val split, TARGET_AGENT and all '
               'agents with a full future (K = 6, best mode by final displacement, miss at '
               '2.0 m). The paper column is the published full-budget result on the real data, '
-              'for orientation only.\n\n' + table(results))
+              'for orientation only.\n\n' + accounting(results) + table(results))
         (out / 'ablation.md').write_text(md)
         (out / 'ablation.json').write_text(json.dumps(results, indent=2))
     print((out / 'ablation.md').read_text())

@@ -153,6 +153,7 @@ class Evaluator:
         self.num_scenes = 0
         self.scenes_without_target = 0
         self.candidates = {g: 0 for g in GROUPS}
+        self.scored = {g: 0 for g in GROUPS}
         self.dropped = {g: {} for g in GROUPS}
         self.scenes_dropped: dict[str, int] = {}
 
@@ -185,6 +186,7 @@ class Evaluator:
                 self.scenes_without_target += 1
             for g in GROUPS:
                 self.candidates[g] += int((am & (is_t if g == 'target' else True)).sum())
+                self.scored[g] += int(masks[g].sum())
                 for r, m in reasons[g].items():
                     if m.any():
                         self.dropped[g][r] = self.dropped[g].get(r, 0) + int(m.sum())
@@ -223,11 +225,12 @@ class Evaluator:
             a.load_sums(sums[4 * i:4 * i + 4])
         self.num_scenes = int(round(sums[-1]))
         mine = {'rec': {m: {g: self.rec[m][g].state() for g in GROUPS} for m in self.methods},
-                'candidates': self.candidates, 'dropped': self.dropped,
+                'candidates': self.candidates, 'scored': self.scored, 'dropped': self.dropped,
                 'no_target': self.scenes_without_target}
         every = [None] * dist.get_world_size()
         dist.all_gather_object(every, mine)
         self.candidates = {g: sum(e['candidates'][g] for e in every) for g in GROUPS}
+        self.scored = {g: sum(e['scored'][g] for e in every) for g in GROUPS}
         self.scenes_without_target = sum(e['no_target'] for e in every)
         dropped = {g: {} for g in GROUPS}
         for e in every:
@@ -244,12 +247,11 @@ class Evaluator:
         for m in self.methods:
             out[m]['details'] = {g: self.rec[m][g].result() for g in GROUPS}
             out[m]['per_class'] = {g: self.rec[m][g].per_class() for g in GROUPS}
-        scored = {g: out[self.methods[0]][g]['count'] for g in GROUPS}
         out.update(
             num_scenes=self.num_scenes, truth=self.truth, ground_truth=TRUTH_LABELS[self.truth],
             scenes_dropped=dict(self.scenes_dropped),
             scenes_without_target_agent=self.scenes_without_target,
-            candidates=dict(self.candidates), scored=scored,
+            candidates=dict(self.candidates), scored=dict(self.scored),
             dropped={g: dict(self.dropped[g]) for g in GROUPS}, definitions=DEFINITIONS)
         return out
 

@@ -98,3 +98,87 @@ def test_constant_velocity_fit_is_robust_to_position_noise():
     err_fit = np.abs(fit[:, 0, -1, 0] - end_truth).mean()
     err_two = np.abs(two[:, 0, -1, 0] - end_truth).mean()
     assert err_fit < 0.3 * err_two
+
+
+# --- smoothness, stationary agents, calibration (hand-computed values) -----------------------
+
+def test_mean_abs_jerk_by_hand():
+    from copad_predictor.metrics import mean_abs_jerk
+    t = np.arange(8) * 0.1
+    cubic = np.stack((t ** 3, np.zeros(8)), axis=-1)          # jerk 6 m/s^3 everywhere
+    line = np.stack((3 * t, 2 * t), axis=-1)                    # no jerk
+    assert mean_abs_jerk(cubic) == pytest.approx(6.0)
+    assert mean_abs_jerk(line) == pytest.approx(0.0, abs=1e-9)
+    # one 1 m spike at step 5: third differences of the 5 windows 0, 0, 1, -3, 3 (/ 0.1^3)
+    spike = np.zeros((8, 2))
+    spike[5, 0] = 1.0
+    assert mean_abs_jerk(spike) == pytest.approx(7 / 5 * 1000)
+    valid = np.ones(8, bool)
+    valid[1] = False                                            # windows 0 and 1 are out
+    assert mean_abs_jerk(spike, valid) == pytest.approx(7 / 3 * 1000)
+    valid[4] = False                                            # no window of 4 valid points
+    assert np.isnan(mean_abs_jerk(spike, valid))
+    both = mean_abs_jerk(np.stack((cubic, spike)))              # batched over leading dims
+    assert both == pytest.approx([6.0, 1400.0])
+
+
+def test_stationary_by_hand():
+    from copad_predictor.metrics import stationary
+    gt = np.zeros((3, 4, 2))
+    gt[0] = [[5, 5], [5.3, 5], [5, 5.3], [5.2, 5.2]]           # within 0.5 m of (5, 5)
+    gt[1, :, 0] = [0, 0.2, 0.4, 0.6]                            # ends 0.6 m away: moving
+    gt[2] = [[9, 9], [1, 1], [1, 1.4], [1, 1]]                  # first step unknown
+    valid = np.ones((3, 4), bool)
+    valid[2, 0] = False
+    mask, stand = stationary(gt, valid)
+    assert mask.tolist() == [True, False, True]
+    assert np.allclose(stand, [[5, 5], [0, 0], [1, 1]])
+
+
+def test_brier_and_reliability_by_hand():
+    from copad_predictor.metrics import brier_best, reliability
+    assert brier_best([[0.5, 0.3, 0.2]], [0]) == pytest.approx([0.25 + 0.09 + 0.04])
+    assert brier_best(np.full((1, 6), 1 / 6), [2]) == pytest.approx([25 / 36 + 5 / 36])
+    rel = reliability([[0.85, 0.15], [0.65, 0.35]], [0, 1])
+    assert rel['count'][8] == rel['count'][1] == rel['count'][6] == rel['count'][3] == 1
+    assert sum(rel['count']) == 4
+    assert rel['frequency_best'][8] == 1.0 and rel['frequency_best'][6] == 0.0
+    # |1 - .85| + |0 - .15| + |0 - .65| + |1 - .35| over 4 pairs
+    assert rel['ece'] == pytest.approx(1.6 / 4)
+
+
+def test_agent_records_summary_by_hand():
+    from copad_predictor.metrics import AgentRecords
+    steps = np.linspace(0.1, 1.0, 10)[:, None]
+    gt = np.zeros((2, 10, 2))                                   # agent 0 stands at (0, 0)
+    gt[1, :, 0] = 10 * steps[:, 0]                              # agent 1 drives to (10, 0)
+    pred = np.zeros((2, 2, 10, 2))
+    pred[0, 0] = steps * [3, 4]                                 # top mode: ends 5 m away
+    pred[0, 1] = steps * [0, 0.5]                               # best mode: ends 0.5 m away
+    pred[1, 0] = steps * [10, 1]                                # best: FDE 1
+    pred[1, 1] = steps * [0, 0]
+    probs = np.array([[0.7, 0.3], [0.6, 0.4]])
+    acc = AgentRecords()
+    acc.update(pred[:1], gt[:1], probs=probs[:1], classes=['vehicles'])
+    acc.update(pred[1:], gt[1:], probs=probs[1:], classes=['pedestrians'])
+    r = acc.result()
+    assert r['count'] == 2 and r['minFDE'] == pytest.approx((0.5 + 1.0) / 2)
+    assert r['MR'] == 0.0
+    assert r['stationary_count'] == 1
+    assert r['stationary_median_best_fd'] == pytest.approx(0.5)
+    assert r['stationary_median_top_fd'] == pytest.approx(5.0)
+    # Brier: agent 0 best = mode 1: 0.7^2 + 0.7^2; agent 1 best = mode 0: 0.4^2 + 0.4^2
+    assert r['brier_best_mode'] == pytest.approx((0.98 + 0.32) / 2)
+    assert r['jerk_best_mode'] == pytest.approx(0.0, abs=1e-6)   # straight, constant speed
+    assert np.isnan(r['jerk_ratio'])                            # the truth has no jerk either
+    pc = acc.per_class()
+    assert pc['vehicles']['count'] == 1 and pc['pedestrians']['count'] == 1
+    assert pc['cyclists']['count'] == 0 and np.isnan(pc['cyclists']['minFDE'])
+    assert pc['pedestrians']['stationary_count'] == 0
+    assert pc['vehicles']['minFDE'] == pytest.approx(0.5)
+
+
+def test_class_of_type():
+    from copad_predictor.metrics import class_of_type
+    assert [class_of_type(t) for t in ('VEHICLE', 'pedestrian', 'BICYCLE', 'UNKNOWN', 'x')] == [
+        'vehicles', 'pedestrians', 'cyclists', 'other', 'other']
