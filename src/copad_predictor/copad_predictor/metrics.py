@@ -260,7 +260,7 @@ class AgentRecords:
             'minFDE': float(r['fde'][sel].mean()) if n else nan,
             'MR': float((r['fde'][sel] > self.miss_threshold).mean()) if n else nan,
             'jerk_best_mode': jb, 'jerk_true': jt,
-            'jerk_ratio': jb / jt if jt and np.isfinite(jt) and jt > 0 else nan,
+            'jerk_ratio': jb / jt if np.isfinite(jt) and jt > 1e-6 else nan,
             'stationary_count': int(st.sum()),
             'stationary_median_best_fd': _nanmedian(r['stat_best_fd'][st]),
             'stationary_median_top_fd': _nanmedian(r['stat_top_fd'][st]),

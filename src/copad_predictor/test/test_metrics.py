@@ -170,7 +170,8 @@ def test_agent_records_summary_by_hand():
     # Brier: agent 0 best = mode 1: 0.7^2 + 0.7^2; agent 1 best = mode 0: 0.4^2 + 0.4^2
     assert r['brier_best_mode'] == pytest.approx((0.98 + 0.32) / 2)
     assert r['jerk_best_mode'] == pytest.approx(0.0, abs=1e-6)   # straight, constant speed
-    assert np.isnan(r['jerk_ratio'])                            # the truth has no jerk either
+    assert r['jerk_true'] == pytest.approx(0.0, abs=1e-6)
+    assert np.isnan(r['jerk_ratio'])                            # no ratio to a jerk-free truth
     pc = acc.per_class()
     assert pc['vehicles']['count'] == 1 and pc['pedestrians']['count'] == 1
     assert pc['cyclists']['count'] == 0 and np.isnan(pc['cyclists']['minFDE'])
