@@ -5,7 +5,7 @@ import argparse
 import sys
 
 from .generate import GenerateConfig, generate, with_ranges
-from .junctions import JUNCTIONS
+from .junctions import JUNCTIONS, PROFILES
 
 
 def _junction_list(text: str) -> tuple[str, ...]:
@@ -42,7 +42,7 @@ def _positive_float(text: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='copad-sim',
-        description='Simulate signalised junctions with SUMO and write the scenes in the '
+        description='Simulate urban junctions with SUMO and write the scenes in the '
                     'DAIR-V2X-Seq (V2X-Seq-TFD) layout: vehicle, infrastructure and cooperative '
                     'views, traffic lights, HD maps, plus noise-free ground truth under '
                     'copad-ground-truth/. Same seed -> byte-identical files.')
@@ -52,9 +52,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--scenes-val', type=_non_negative, default=2, metavar='M',
                    help='scenes in the val split (default 2)')
     p.add_argument('--seed', type=int, default=0, help='seed of everything (default 0)')
-    p.add_argument('--junctions', type=_junction_list, default=tuple(JUNCTIONS),
-                   help=f'comma-separated junctions, used in turn by the runs '
-                        f'(default {",".join(JUNCTIONS)})')
+    p.add_argument('--profile', choices=sorted(PROFILES), default='realistic',
+                   help='realistic (default): varied signalised, stop, priority and roundabout '
+                        'junctions, heterogeneous drivers, kerb stops, platoons; legacy: the '
+                        'first version (3 signalised junctions, uniform drivers), reproduces its '
+                        'datasets byte for byte')
+    p.add_argument('--junctions', type=_junction_list, default=(),
+                   help='comma-separated junctions, used in turn by the runs (default: the '
+                        'profile\'s, ' + '; '.join(f'{k}: {",".join(v)}' for k, v in
+                                                 sorted(PROFILES.items())) + ')')
     p.add_argument('--av-range', type=_positive_float, default=60.0, metavar='M',
                    help='perception range of the automated vehicle [m] (default 60)')
     p.add_argument('--rsu-range', type=_positive_float, default=100.0, metavar='M',
@@ -75,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    cfg = GenerateConfig(seed=args.seed, junctions=args.junctions, dense=args.dense,
+    cfg = GenerateConfig(seed=args.seed, profile=args.profile, junctions=args.junctions,
+                         dense=args.dense,
                          warmup_s=args.warmup, stride_s=args.stride,
                          windows_per_run=args.windows_per_run)
     cfg = with_ranges(cfg, args.av_range, args.rsu_range)

@@ -28,9 +28,10 @@ import numpy as np
 
 from copad_dataset.scene import Scene
 
-from .demand import DENSE_DEMAND, NORMAL_DEMAND, write_routes
-from .junctions import JUNCTIONS, build_network, get_junction
-from .map_export import MapExport, export_map
+from .demand import (DENSE_DEMAND, NORMAL_DEMAND, REALISTIC_DEMAND, REALISTIC_DENSE_DEMAND,
+                     DemandConfig, write_routes)
+from .junctions import PROFILES, build_network, get_junction
+from .map_export import MapExport, export_map, write_scene
 from .scenes import SceneConfig, build_scene
 from .simulate import STEP_S, run_simulation
 
@@ -45,12 +46,28 @@ BASE_TIME_S = 1626000000
 @dataclass(frozen=True)
 class GenerateConfig:
     seed: int = 0
-    junctions: tuple[str, ...] = tuple(JUNCTIONS)
+    #: 'realistic' (varied junctions, heterogeneous drivers, kerb stops, platoons) or 'legacy'
+    #: (the first version's junctions and demand, byte for byte).
+    profile: str = 'realistic'
+    #: Junction names; empty: the profile's junctions.
+    junctions: tuple[str, ...] = ()
     dense: bool = False
     scene: SceneConfig = field(default_factory=SceneConfig)
     warmup_s: float = 60.0
     stride_s: float = 10.0
     windows_per_run: int = 12
+
+    def __post_init__(self):
+        if self.profile not in PROFILES:
+            raise ValueError(f'unknown profile {self.profile!r}; known: {", ".join(PROFILES)}')
+        if not self.junctions:
+            object.__setattr__(self, 'junctions', PROFILES[self.profile])
+
+    @property
+    def demand(self) -> DemandConfig:
+        if self.profile == 'legacy':
+            return DENSE_DEMAND if self.dense else NORMAL_DEMAND
+        return REALISTIC_DENSE_DEMAND if self.dense else REALISTIC_DEMAND
 
 
 @dataclass(frozen=True)
@@ -95,8 +112,9 @@ def simulate_run(task: RunTask, cfg: GenerateConfig) -> list[Scene]:
     n_steps = warm + (task.n_windows - 1) * stride + cfg.scene.n_steps
     with tempfile.TemporaryDirectory(prefix='copad_run_') as tmp:
         routes = write_routes(spec, Path(tmp) / 'run.rou.xml', n_steps * STEP_S, demand_seed,
-                              DENSE_DEMAND if cfg.dense else NORMAL_DEMAND)
-        record = run_simulation(net, routes, n_steps, sumo_seed)
+                              cfg.demand)
+        record = run_simulation(net, routes, n_steps, sumo_seed,
+                                pad_ends=cfg.profile != 'legacy')
     run_tenth = (BASE_TIME_S + _SPLIT_CODE[task.split] * 10_000_000 + task.run_index * 3600) * 10
     scenes = []
     for w in range(task.n_windows):
@@ -131,8 +149,6 @@ def _stage_dir(stage_root: str | os.PathLike, task: RunTask) -> Path:
 def _staging_worker(args):
     """Simulate a run and write its scenes under a staging root of their own, with provisional
     ids '0', '1', ... (file contents do not depend on the scene id, only file names do)."""
-    from copad_dataset.writer import write_scene
-
     task, cfg, stage_root = args
     scenes = simulate_run(task, cfg)
     for k, s in enumerate(scenes):
@@ -228,7 +244,6 @@ def generate(out: str | os.PathLike, cfg: GenerateConfig, n_train: int, n_val: i
     ``out``, and this process moves them to their final ids; the files are the same either way.
     Returns a summary: scenes per split, seconds, scenes/s, agents per scene (ground truth).
     """
-    from copad_dataset.writer import write_scene
     from tqdm import tqdm
 
     out = Path(out)

@@ -17,14 +17,20 @@
 - ``centerline`` is the lane shape moved by the junction's offset (rounded to mm).
 - ``CROSSWALK`` holds one rectangle per pedestrian crossing, ``STOPLINE`` one segment across the
   end of each signal-controlled lane; points are "(x, y)" strings like the centerlines.
+- Every point string is written as the real maps are, ``"(%.6f, %.6f)"``: the dataset's own map
+  tool (AIR-THU ``maps_merge.py``) reads x and y at fixed character positions (``pt[1:14]``,
+  ``pt[-15:-1]``), which holds for 6-digit x and 7-digit y integer parts (all our offsets).
+  :func:`hdmap_json_text` gives the file; ``copad_dataset.writer`` writes shortest-repr floats,
+  so :func:`write_scene` writes the map itself.
 
 Lane ids are numeric strings ``<map number><4-digit index>`` in the order of the sorted SUMO ids,
 so they are stable for a network and never clash between maps.
 """
 from __future__ import annotations
 
+import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,7 +59,37 @@ def turn_direction(sumo_dir: str) -> str:
 
 
 def _pt(x: float, y: float) -> str:
-    return f'({x!r}, {y!r})'
+    """A map point as the real maps write it (fixed 6 decimals; see the module docstring)."""
+    return f'({x:.6f}, {y:.6f})'
+
+
+def hdmap_json_text(hd_map: HDMap) -> str:
+    """The text of ``hdmap<N>.json``: the dataset writer's JSON with the centerline points in the
+    real maps' number format."""
+    from copad_dataset.writer import hdmap_to_json
+
+    obj = hdmap_to_json(hd_map)
+    for lane_id, lane in obj['LANE'].items():
+        pts = np.asarray(hd_map.lanes[lane_id].centerline, dtype=np.float64).reshape(-1, 2)
+        lane['centerline'] = [_pt(x, y) for x, y in pts.tolist()]
+    return json.dumps(obj, indent=2, ensure_ascii=False) + '\n'
+
+
+def write_scene(root: str | os.PathLike, scene) -> list:
+    """``copad_dataset.writer.write_scene`` with the map written by :func:`hdmap_json_text`
+    (only when the file is absent or differs, as the writer does). Returns the paths written."""
+    from copad_dataset.layout import map_json
+    from copad_dataset.writer import atomic_write_text
+    from copad_dataset.writer import write_scene as write_views
+
+    written = write_views(root, replace(scene, hd_map=None))
+    if scene.hd_map is not None:
+        p = map_json(root, scene.intersect_id)
+        text = hdmap_json_text(scene.hd_map)
+        if not p.is_file() or p.read_text(encoding='utf-8') != text:
+            atomic_write_text(p, text)
+            written.append(p)
+    return written
 
 
 def _lane_type(permissions: set[str]) -> str | None:

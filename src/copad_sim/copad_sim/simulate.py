@@ -75,22 +75,24 @@ def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float
 
 
 def run_simulation(net: str | os.PathLike, routes: str | os.PathLike, n_steps: int,
-                   seed: int) -> SimRecord:
+                   seed: int, pad_ends: bool = False) -> SimRecord:
     """Simulate ``n_steps`` steps of 0.1 s and record all agents and lights.
 
-    Deterministic: the same files and seed give the same record.
+    Deterministic: the same files and seed give the same record. ``pad_ends``: smooth the first
+    and last steps of each track as much as the rest (see :mod:`copad_sim.smoothing`; off in the
+    legacy profile, which keeps its old output).
     """
     import libsumo as ls  # imported lazily: only the simulation needs it
 
     os.environ.setdefault('SUMO_HOME', str(Path(sumo_bin('sumo')).parent.parent))
     ls.start(sumo_command(net, routes, (n_steps + 1) * STEP_S, seed))
     try:
-        return _record(ls, n_steps)
+        return _record(ls, n_steps, pad_ends)
     finally:
         ls.close()
 
 
-def _record(ls, n_steps: int) -> SimRecord:
+def _record(ls, n_steps: int, pad_ends: bool = False) -> SimRecord:
     var = (ls.VAR_POSITION, ls.VAR_ANGLE, ls.VAR_SPEED)
     index: dict[str, int] = {}
     ids: list[str] = []
@@ -151,7 +153,7 @@ def _record(ls, n_steps: int) -> SimRecord:
     row_step = np.concatenate(steps) if steps else np.zeros(0, np.int32)
     row_agent = np.concatenate(agents) if agents else np.zeros(0, np.int32)
     v = np.concatenate(vals) if vals else np.zeros((0, 4))
-    xy, theta, speed = _clean_tracks(row_step, row_agent, v, size, vclass)
+    xy, theta, speed = _clean_tracks(row_step, row_agent, v, size, vclass, pad_ends)
     return SimRecord(
         n_steps=n_steps,
         agent_id=np.array(ids, dtype='<U32'),
@@ -169,7 +171,8 @@ def _record(ls, n_steps: int) -> SimRecord:
 
 
 def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, size: np.ndarray,
-                  vclass: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  vclass: np.ndarray, pad_ends: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Dataset-convention rows (centre (R, 2), theta (R,), speed (R,)) from SUMO's raw rows
     (R, 4: front x, front y, angle [deg], speed), with SUMO's artefacts repaired per track
     (see :mod:`copad_sim.smoothing`)."""
@@ -192,11 +195,17 @@ def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, 
             centre = front_to_centre(raw[seg, :2], front_theta[seg], length)
             centre = repair_jumps(centre, front_theta[seg], speed[seg], STEP_S,
                                   threshold=PERSON_JUMP_THRESHOLD_M, ramp=PERSON_RAMP_STEPS)
-            centre, th, speed[seg] = smooth_person(centre, front_theta[seg], STEP_S)
+            centre, th, speed[seg] = smooth_person(centre, front_theta[seg], STEP_S,
+                                                   pad_ends=pad_ends)
         else:
             th = smooth_heading(front_theta[seg])
             centre = smooth_path(repair_jumps(front_to_centre(raw[seg, :2], th, length), th,
-                                              speed[seg], STEP_S))
+                                              speed[seg], STEP_S), pad_ends=pad_ends)
+            if pad_ends and len(seg) >= 2:
+                # SUMO's speed is along the lane only: in a lane change at low speed (queues) the
+                # sideways motion is missing from it. The speed of the smoothed centre path keeps
+                # the velocity column consistent with the positions.
+                speed[seg] = np.hypot(*np.gradient(centre, STEP_S, axis=0).T)
         xy[seg] = centre
         theta[seg] = th
     return xy, theta, speed

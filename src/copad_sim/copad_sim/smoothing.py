@@ -77,8 +77,29 @@ def repair_jumps(xy: np.ndarray, theta: np.ndarray, speed: np.ndarray, dt: float
     return xy
 
 
-def _moving_average(x: np.ndarray, window: int) -> np.ndarray:
-    """Centred moving average along axis 0; the window shrinks symmetrically at the ends."""
+def _line_pad(x: np.ndarray, half: int) -> np.ndarray:
+    """``x`` (n, d) extended by ``half`` rows at each end along the least-squares line through its
+    first / last ``2 * half + 1`` rows."""
+    m = min(len(x), 2 * half + 1)
+    t = np.arange(m, dtype=np.float64)
+    out = [x]
+    for seg, ext, where in ((x[:m], -np.arange(half, 0, -1.0), 0),
+                            (x[-m:], m - 1 + np.arange(1.0, half + 1), 1)):
+        coef = np.polyfit(t, seg.reshape(m, -1), 1) if m > 1 else \
+            np.stack([np.zeros(seg.reshape(m, -1).shape[1]), seg.reshape(m, -1)[0]])
+        pad = (ext[:, None] * coef[0] + coef[1]).reshape(-1, *x.shape[1:])
+        out.insert(0 if where == 0 else len(out), pad)
+    return np.concatenate(out)
+
+
+def _moving_average(x: np.ndarray, window: int, pad_ends: bool = False) -> np.ndarray:
+    """Centred moving average along axis 0; the window shrinks symmetrically at the ends, or with
+    ``pad_ends`` the track is extended along a fitted line so the ends are smoothed as much as
+    the middle (a shrinking window passes SUMO's jitter at a track's first and last steps
+    through)."""
+    if pad_ends and len(x) >= 3:
+        half = window // 2
+        return _moving_average(_line_pad(x, half), window)[half:half + len(x)]
     n = len(x)
     half = window // 2
     c = np.concatenate([np.zeros((1, *x.shape[1:])), np.cumsum(x, axis=0)])
@@ -96,7 +117,8 @@ def smooth_heading(theta: np.ndarray, window: int = HEADING_WINDOW) -> np.ndarra
     return np.arctan2(u[:, 1], u[:, 0])
 
 
-def smooth_path(xy: np.ndarray, window: int = HEADING_WINDOW) -> np.ndarray:
+def smooth_path(xy: np.ndarray, window: int = HEADING_WINDOW,
+                pad_ends: bool = False) -> np.ndarray:
     """Positions (n, 2) [m] averaged over a centred window (shrinking at the ends).
 
     A centred average keeps straight constant-acceleration motion unbiased; in a turn of radius R it
@@ -105,7 +127,7 @@ def smooth_path(xy: np.ndarray, window: int = HEADING_WINDOW) -> np.ndarray:
     xy = np.asarray(xy, dtype=np.float64)
     if len(xy) < 3:
         return xy.copy()
-    return _moving_average(xy, window)
+    return _moving_average(xy, window, pad_ends)
 
 
 def rate_limit_heading(theta: np.ndarray, max_rate: float, dt: float) -> np.ndarray:
@@ -121,8 +143,8 @@ def rate_limit_heading(theta: np.ndarray, max_rate: float, dt: float) -> np.ndar
     return np.angle(np.exp(1j * out))
 
 
-def smooth_person(xy: np.ndarray, theta: np.ndarray, dt: float,
-                  window: int = PERSON_WINDOW) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def smooth_person(xy: np.ndarray, theta: np.ndarray, dt: float, window: int = PERSON_WINDOW,
+                  pad_ends: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions (n, 2) [m], heading (n,) [rad], speed (n,) [m/s]) of a smoothed person track.
 
     The heading is the direction of the smoothed velocity, held while the person is slower than
@@ -133,7 +155,7 @@ def smooth_person(xy: np.ndarray, theta: np.ndarray, dt: float,
     n = len(xy)
     if n < 3:
         return xy.copy(), np.asarray(theta, dtype=np.float64).copy(), np.zeros(n)
-    s = _moving_average(xy, window)
+    s = _moving_average(xy, window, pad_ends)
     v = np.gradient(s, dt, axis=0)
     speed = np.hypot(*v.T)
     moving = speed >= PERSON_MIN_SPEED

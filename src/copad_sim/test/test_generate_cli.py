@@ -33,7 +33,7 @@ def test_cli_help_and_summary(capsys, written):
     assert e.value.code == 0
     assert '--scenes-train' in capsys.readouterr().out
     with pytest.raises(SystemExit):
-        main(['-o', 'x', '--junctions', 'roundabout'])
+        main(['-o', 'x', '--junctions', 'cloverleaf'])
 
 
 def test_layout_and_read_back(written):

@@ -1,0 +1,294 @@
+#!/usr/bin/env python3
+"""Motion statistics of ground-truth tracks in the V2X-Seq-TFD layout, per class (and per junction
+type for constant-velocity FDE), to compare simulated traffic with real traffic.
+
+    python tools/motion_stats.py ROOT [ROOT ...] [--names old,new] [--split val] [--max-scenes 60]
+                                 [--json OUT.json] [--plots DIR]
+
+Each ROOT is read from ``ROOT/copad-ground-truth/<split>/data/*.csv`` when that folder exists
+(noise-free synthesized truth), else from the cooperative view. Definitions (10 Hz rows):
+
+- speed, acceleration, jerk from the positions by finite differences (central for velocity, then
+  forward), so the script measures every set the same way whatever its velocity columns hold;
+  longitudinal / lateral acceleration are the components along / across the direction of motion;
+  jerk is the magnitude of the derivative of the acceleration vector; yaw rate is the derivative of
+  ``theta``. All of these only at *moving* steps (speed > 0.5 m/s at the step and its neighbours).
+- stop durations: runs of consecutive steps at speed < 0.2 m/s (clipped by the 10 s window).
+- per agent present at step 49 (the last history step) and at step 99: *stationary over the
+  future* when its path over steps 49-99 is shorter than 0.5 m; *turning* when it moves at least
+  5 m and its heading changes by more than 30 deg between steps 49 and 99 (5 s future) or between
+  its first and last step of the window (10 s); CV FDE: distance at step 99 between the truth and
+  a constant-velocity extrapolation from the velocity over steps 48-49.
+
+The junction type comes from ``intersect_id`` (``sim-<name>#...``) via ``copad_sim.junctions``;
+other ids count as 'other'.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+CLASSES = {'VEHICLE': 'vehicles', 'PEDESTRIAN': 'pedestrians', 'BICYCLE': 'cyclists'}
+MOVING_MPS = 0.5
+STOPPED_MPS = 0.2
+DT = 0.1
+H = 49          # last history step
+T = 100
+
+
+def junction_kind(intersect_id: str) -> str:
+    try:
+        from copad_sim.junctions import JUNCTIONS
+    except ImportError:
+        return 'other'
+    name = intersect_id.split('#')[0]
+    name = name[4:] if name.startswith('sim-') else name
+    spec = JUNCTIONS.get(name)
+    return spec.kind if spec is not None else 'other'
+
+
+def scene_files(root: Path, split: str, max_scenes: int) -> list[Path]:
+    gt = root / 'copad-ground-truth' / split / 'data'
+    folder = gt if gt.is_dir() else (root / 'cooperative-vehicle-infrastructure' /
+                                     'cooperative-trajectories' / split / 'data')
+    files = sorted(folder.glob('*.csv'), key=lambda p: (len(p.stem), p.stem))
+    return files[:max_scenes] if max_scenes > 0 else files
+
+
+def read_tracks(path: Path):
+    """(intersect_id, {agent id: (class, (T,) valid, (T, 2) xy, (T,) theta)}) of one scene."""
+    with open(path, newline='') as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return '', {}
+    t0 = min(float(r['timestamp']) for r in rows)
+    tracks: dict[str, tuple] = {}
+    for r in rows:
+        cls = CLASSES.get(r['type'])
+        if cls is None:
+            continue
+        k = int(round((float(r['timestamp']) - t0) / DT))
+        if not 0 <= k < T:
+            continue
+        if r['id'] not in tracks:
+            tracks[r['id']] = (cls, np.zeros(T, bool), np.zeros((T, 2)), np.zeros(T))
+        _, valid, xy, th = tracks[r['id']]
+        valid[k] = True
+        xy[k] = float(r['x']), float(r['y'])
+        th[k] = float(r['theta'])
+    return rows[0]['intersect_id'], tracks
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _runs(mask: np.ndarray) -> list[int]:
+    """Lengths of the runs of True in a 1-D mask."""
+    if not mask.any():
+        return []
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return (np.nonzero(d == -1)[0] - np.nonzero(d == 1)[0]).tolist()
+
+
+def track_stats(valid, xy, th, acc: dict) -> None:
+    """Adds one track's per-step and per-agent values to ``acc``."""
+    idx = np.nonzero(valid)[0]
+    # Contiguous segment of the track (agents leave the network only once).
+    if len(idx) < 5 or idx[-1] - idx[0] + 1 != len(idx):
+        return
+    p = xy[idx]
+    v = np.gradient(p, DT, axis=0)
+    speed = np.linalg.norm(v, axis=1)
+    a = np.diff(v, axis=0) / DT                      # between steps i, i+1
+    jerk = np.linalg.norm(np.diff(a, axis=0), axis=1) / DT
+    yaw = _wrap(np.diff(th[idx])) / DT
+    moving = speed > MOVING_MPS
+    mv2 = moving[:-1] & moving[1:]
+    u = v[:-1] / np.maximum(speed[:-1, None], 1e-9)
+    lon = (a * u).sum(axis=1)
+    lat = a[:, 1] * u[:, 0] - a[:, 0] * u[:, 1]
+    acc['speed'] += speed[moving].tolist()
+    acc['abs_accel'] += np.linalg.norm(a, axis=1)[mv2].tolist()
+    acc['lon_accel'] += lon[mv2].tolist()
+    acc['lat_accel'] += lat[mv2].tolist()
+    acc['jerk'] += jerk[mv2[:-1] & moving[2:]].tolist()
+    acc['abs_yaw_rate'] += np.abs(yaw[mv2]).tolist()
+    acc['stop_s'] += [n * DT for n in _runs(speed < STOPPED_MPS)]
+    acc['agents'] += 1
+    path = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
+    if path >= 5.0:
+        acc['turn10_n'] += 1
+        acc['turn10'] += int(abs(_wrap(th[idx[-1]] - th[idx[0]])) > math.radians(30))
+    if valid[H - 1] and valid[H] and valid[T - 1] and valid[H:].all():
+        fut = np.linalg.norm(np.diff(xy[H:], axis=0), axis=1).sum()
+        acc['future_n'] += 1
+        acc['stationary'] += int(fut < 0.5)
+        if fut >= 5.0:
+            acc['turn5_n'] += 1
+            acc['turn5'] += int(abs(_wrap(th[T - 1] - th[H])) > math.radians(30))
+        vel = (xy[H] - xy[H - 1]) / DT
+        acc['cv_fde'] += [float(np.linalg.norm(xy[H] + vel * (T - 1 - H) * DT - xy[T - 1]))]
+
+
+def _new_acc() -> dict:
+    acc = {k: [] for k in ('speed', 'abs_accel', 'lon_accel', 'lat_accel', 'jerk',
+                           'abs_yaw_rate', 'stop_s', 'cv_fde')}
+    acc.update({k: 0 for k in ('agents', 'turn10', 'turn10_n', 'turn5', 'turn5_n', 'future_n',
+                               'stationary')})
+    return acc
+
+
+def collect(root: Path, split: str, max_scenes: int) -> dict:
+    """{'class': {class: acc}, 'kind': {(junction kind, class): acc}, 'scenes': n, 'kinds': {..}}"""
+    by_class = {c: _new_acc() for c in CLASSES.values()}
+    by_kind: dict[tuple[str, str], dict] = {}
+    kinds: dict[str, int] = {}
+    files = scene_files(root, split, max_scenes)
+    for f in files:
+        iid, tracks = read_tracks(f)
+        kind = junction_kind(iid)
+        kinds[kind] = kinds.get(kind, 0) + 1
+        for cls, valid, xy, th in tracks.values():
+            track_stats(valid, xy, th, by_class[cls])
+            track_stats(valid, xy, th, by_kind.setdefault((kind, cls), _new_acc()))
+    return {'class': by_class, 'kind': by_kind, 'scenes': len(files), 'kinds': kinds}
+
+
+def _q(x, q):
+    return float(np.percentile(x, q)) if len(x) else float('nan')
+
+
+def summary(acc: dict) -> dict:
+    s = {'agents': acc['agents'], 'moving_steps': len(acc['speed'])}
+    for k in ('speed', 'abs_accel', 'jerk', 'abs_yaw_rate', 'stop_s', 'cv_fde'):
+        s[k] = {'p50': _q(acc[k], 50), 'p90': _q(acc[k], 90)}
+    for k in ('lon_accel', 'lat_accel'):
+        x = np.abs(acc[k])
+        s['abs_' + k] = {'p50': _q(x, 50), 'p90': _q(x, 90)}
+    s['lon_decel_p10'] = _q(acc['lon_accel'], 10)
+    s['stops'] = len(acc['stop_s'])
+    s['turning_10s'] = acc['turn10'] / acc['turn10_n'] if acc['turn10_n'] else float('nan')
+    s['turning_5s_future'] = acc['turn5'] / acc['turn5_n'] if acc['turn5_n'] else float('nan')
+    s['stationary_future'] = acc['stationary'] / acc['future_n'] if acc['future_n'] else \
+        float('nan')
+    s['future_agents'] = acc['future_n']
+    return s
+
+
+def _f(x, nd=2):
+    return 'n/a' if x != x else f'{x:.{nd}f}'
+
+
+def markdown(results: dict[str, dict]) -> str:
+    lines = ['| set, class | agents | speed p50/p90 [m/s] | abs accel p50/p90 [m/s2] | '
+             'abs lon accel p50/p90 | abs lat accel p50/p90 | jerk p50/p90 [m/s3] | '
+             'abs yaw rate p50/p90 [rad/s] | stops (n), duration p50/p90 [s] | '
+             'turning > 30 deg in 10 s / in the 5 s future | stationary over the future | '
+             'CV FDE at 5 s p50/p90 [m] |', '|' + '---|' * 12]
+    for name, res in results.items():
+        for cls, acc in res['class'].items():
+            s = summary(acc)
+            if not s['agents']:
+                continue
+            pq = lambda k: f'{_f(s[k]["p50"])} / {_f(s[k]["p90"])}'  # noqa: E731
+            lines.append(
+                f'| {name}, {cls} | {s["agents"]} | {pq("speed")} | {pq("abs_accel")} | '
+                f'{pq("abs_lon_accel")} | {pq("abs_lat_accel")} | {pq("jerk")} | '
+                f'{pq("abs_yaw_rate")} | ({s["stops"]}) {pq("stop_s")} | '
+                f'{100 * s["turning_10s"]:.0f} % / {100 * s["turning_5s_future"]:.0f} % | '
+                f'{100 * s["stationary_future"]:.0f} % | {pq("cv_fde")} |')
+    lines += ['', '| set | junction type | scenes | class | agents with a full future | '
+              'stationary | CV FDE at 5 s p50/p90 [m] |', '|' + '---|' * 7]
+    for name, res in results.items():
+        for (kind, cls), acc in sorted(res['kind'].items()):
+            s = summary(acc)
+            if not s['future_agents']:
+                continue
+            lines.append(f'| {name} | {kind} | {res["kinds"].get(kind, 0)} | {cls} | '
+                         f'{s["future_agents"]} | {100 * s["stationary_future"]:.0f} % | '
+                         f'{_f(s["cv_fde"]["p50"])} / {_f(s["cv_fde"]["p90"])} |')
+    return '\n'.join(lines) + '\n'
+
+
+PLOTS = (('speed', 'speed [m/s]', (0, 18)), ('lon_accel', 'longitudinal acceleration [m/s2]',
+                                             (-5, 5)),
+         ('lat_accel', 'lateral acceleration [m/s2]', (-4, 4)), ('jerk', 'jerk [m/s3]', (0, 20)),
+         ('abs_yaw_rate', 'abs yaw rate [rad/s]', (0, 1.0)), ('stop_s', 'stop duration [s]',
+                                                               (0, 10)),
+         ('cv_fde', 'constant-velocity FDE at 5 s [m]', (0, 40)))
+
+
+def plot(results: dict[str, dict], folder: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for cls in CLASSES.values():
+        fig, axes = plt.subplots(2, 4, figsize=(16, 7))
+        for ax, (key, label, rng) in zip(axes.flat, PLOTS):
+            for name, res in results.items():
+                x = np.clip(np.asarray(res['class'][cls][key]), *rng)
+                if len(x):
+                    ax.hist(x, bins=50, range=rng, density=True, histtype='step', lw=1.5,
+                            label=f'{name} (n={len(x)})')
+            ax.set_xlabel(label)
+            ax.set_yscale('log' if key in ('jerk', 'abs_yaw_rate', 'lon_accel', 'lat_accel')
+                          else 'linear')
+            ax.legend(fontsize=7)
+        ax = axes.flat[-1]
+        names = list(results)
+        vals = [[100 * summary(results[n]['class'][cls])[k] for n in names]
+                for k in ('stationary_future', 'turning_5s_future', 'turning_10s')]
+        w = 0.8 / max(1, len(names))
+        for j, n in enumerate(names):
+            ax.bar(np.arange(3) + j * w, [v[j] for v in vals], width=w, label=n)
+        ax.set_xticks(np.arange(3) + 0.4 - w / 2,
+                      ['stationary\n(future)', 'turning\n(5 s future)', 'turning\n(10 s)'])
+        ax.set_ylabel('% of agents')
+        ax.legend(fontsize=7)
+        fig.suptitle(f'{cls}: ground truth, moving steps (histograms clipped to the axis range)')
+        fig.tight_layout()
+        p = folder / f'{cls}.png'
+        fig.savefig(p, dpi=80)
+        plt.close(fig)
+        out.append(p)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('roots', nargs='+', type=Path)
+    ap.add_argument('--names', help='comma-separated names of the roots (default: folder names)')
+    ap.add_argument('--split', default='val')
+    ap.add_argument('--max-scenes', type=int, default=60, help='first N scenes by id (0: all)')
+    ap.add_argument('--json', type=Path, help='write the summaries here')
+    ap.add_argument('--plots', type=Path, help='write one histogram PNG per class here')
+    args = ap.parse_args(argv)
+    names = args.names.split(',') if args.names else [r.name for r in args.roots]
+    if len(names) != len(args.roots):
+        ap.error('--names needs one name per root')
+    results = {n: collect(r, args.split, args.max_scenes) for n, r in zip(names, args.roots)}
+    sys.stdout.write(markdown(results))
+    if args.json:
+        obj = {n: {'scenes': r['scenes'], 'kinds': r['kinds'],
+                   'class': {c: summary(a) for c, a in r['class'].items()},
+                   'kind': {f'{k}/{c}': summary(a) for (k, c), a in r['kind'].items()}}
+               for n, r in results.items()}
+        args.json.write_text(json.dumps(obj, indent=1) + '\n')
+    if args.plots:
+        for p in plot(results, args.plots):
+            print(f'wrote {p}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
