@@ -12,12 +12,19 @@ constant-velocity fallback runs and ``/diagnostics`` says so.
 """
 from __future__ import annotations
 
+import inspect
+import math
+import re
+import sys
 import threading
 import time
-from pathlib import Path
+from dataclasses import dataclass
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -28,8 +35,19 @@ from copad_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
 from copad_msgs_py.spin import run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
+from copad_predictor.bounded_input import InputCaps, InputRefused, check_hdmap, check_lights_cdr
 from copad_predictor.inference import Forecaster
-from copad_predictor.live import LivePredictor
+from copad_predictor.live import LivePredictor, check_prediction
+
+try:  # bounded reading of serialized messages (raw subscriptions)
+    from copad_msgs_py import cdr_read
+except ImportError:  # pragma: no cover - an older copad_msgs_py
+    cdr_read = None
+try:
+    from copad_msgs_py.errors import StartupError
+except ImportError:  # pragma: no cover - an older copad_msgs_py (main() prints it then)
+    class StartupError(RuntimeError):
+        """A parameter or file that keeps the node from starting (one line, no traceback)."""
 
 #: Fused tracks: reliable, a short queue (the newest frame is what matters).
 TRACKS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -41,69 +59,163 @@ PREDICTIONS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
 
 STEP_NS = 100_000_000
+#: Stamps a prediction header can carry (builtin_interfaces/Time.sec is an int32).
+_STAMP_LIMIT_NS = (2 ** 31 - 1) * 1_000_000_000
+_DEVICE = re.compile(r'^(cpu|cuda(:[0-9]{1,2})?)$')
 
 
-def _desc(text: str, *, read_only=False, frange=None, irange=None) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if frange:
-        d.floating_point_range = [FloatingPointRange(from_value=frange[0], to_value=frange[1])]
-    if irange:
-        d.integer_range = [IntegerRange(from_value=irange[0], to_value=irange[1], step=1)]
-    return d
+@dataclass(frozen=True)
+class Spec:
+    """One parameter: default, description, and what a value must be (checked at start-up and
+    on every set, so the node never runs with a value that makes no sense)."""
+
+    name: str
+    default: object
+    text: str
+    read_only: bool = False
+    lo: float | None = None          # inclusive range of a number
+    hi: float | None = None
+    zero_ok: bool = False            # 0 is allowed beside [lo, hi] (a "disabled" value)
+    pattern: re.Pattern | None = None
+    expect: str = ''                 # what ``pattern`` accepts, in words
+    nonempty: bool = False
+    max_len: int = 4096
+
+    def range_text(self) -> str:
+        if self.lo is None:
+            return ''
+        return (f'0 or ' if self.zero_ok else '') + f'[{self.lo:g}, {self.hi:g}]'
+
+    def check(self, value) -> str:
+        """'' when ``value`` is acceptable, else a one-line reason naming the parameter."""
+        head = f'parameter {self.name}={value!r}'
+        want = type(self.default)
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if type(value) is not want:
+            kind = {bool: 'a boolean', int: 'an integer', float: 'a number', str: 'a string'}
+            return f'{head}: expects {kind.get(want, want.__name__)} ({self.text})'
+        if want in (int, float):
+            if not math.isfinite(value):
+                return f'{head}: not finite; allowed {self.range_text()} ({self.text})'
+            if self.lo is not None and not (self.lo <= value <= self.hi) and not (
+                    self.zero_ok and value == 0):
+                return f'{head}: out of range; allowed {self.range_text()} ({self.text})'
+        if want is str:
+            if len(value) > self.max_len:
+                return f'{head[:60]}...: longer than {self.max_len} characters'
+            if self.nonempty and not value.strip():
+                return f'{head}: must not be empty ({self.text})'
+            if self.pattern is not None and not self.pattern.match(value):
+                return f'{head}: expected {self.expect or self.pattern.pattern} ({self.text})'
+        return ''
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(description=self.text + (f'; allowed {self.range_text()}'
+                                                         if self.lo is not None else ''),
+                                read_only=self.read_only)
+        if self.lo is not None and isinstance(self.default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=0.0 if self.zero_ok
+                                                         else float(self.lo),
+                                                         to_value=float(self.hi))]
+        elif self.lo is not None and isinstance(self.default, int):
+            d.integer_range = [IntegerRange(from_value=0 if self.zero_ok else int(self.lo),
+                                            to_value=int(self.hi), step=1)]
+        return d
+
+
+#: Every parameter of the node (README "Nodes and parameters" and "Bounded resources").
+PARAMETERS = [Spec(*a, **k) for *a, k in [
+    ('checkpoint', '', 'checkpoint path; "" = shipped, "none" = constant velocity',
+     dict(read_only=True)),
+    ('device', 'cpu', 'torch device cpu | cuda | cuda:N (cuda without CUDA: the CPU, warned)',
+     dict(read_only=True, pattern=_DEVICE, expect='cpu, cuda or cuda:N')),
+    ('num_threads', 2, 'torch intra-op threads', dict(read_only=True, lo=1, hi=64)),
+    ('map_file', '', 'hdmap json file (instead of /v2x/map)', dict(read_only=True)),
+    ('frame_id', 'map', 'world frame of input and output', dict(nonempty=True, max_len=256)),
+    ('min_history_steps', 2, 'valid steps needed to predict', dict(lo=1, hi=50)),
+    ('drop_after_s', 2.0, 'forget agents unseen this long [s]',
+     dict(read_only=True, lo=0.1, hi=60.0)),
+    ('max_agents', 256, 'history capacity / per-frame cap', dict(read_only=True, lo=1, hi=4096)),
+    ('predict_rate_hz', 0.0, '0 = every frame, else at most this rate [Hz]',
+     dict(lo=0.1, hi=100.0, zero_ok=True)),
+    ('publish_markers', True, 'publish RViz markers', {}),
+    ('marker_rate_hz', 2.0, 'markers published at most this often (visualisation only) [Hz]',
+     dict(read_only=True, lo=0.1, hi=100.0)),
+    ('marker_line_width', 0.3, 'marker line width [m]', dict(lo=0.01, hi=5.0)),
+    ('max_future_stamp_s', 5.0,
+     'a frame this far ahead is dropped unless the next confirms the jump [s]',
+     dict(read_only=True, lo=0.1, hi=3600.0)),
+    ('diagnostics_period_s', 1.0, 'diagnostics period [s]', dict(read_only=True, lo=0.1, hi=60.0)),
+    ('streaming', True, "encode only each frame's new step (cached past steps); false = full "
+     'recompute every frame, for comparison', dict(read_only=True)),
+    ('caps.max_tracks_per_message', 65536, 'a fused frame claiming more tracks is dropped before '
+     'it is decoded', dict(read_only=True, lo=1, hi=1_000_000)),
+    ('caps.max_map_lanes', 100000, 'a map with more lanes is refused', dict(read_only=True, lo=1,
+                                                                            hi=1_000_000)),
+    ('caps.max_lane_points', 10000, 'a map with a lane of more centreline points is refused',
+     dict(read_only=True, lo=2, hi=1_000_000)),
+    ('caps.max_map_points', 2_000_000, 'a map with more centreline points in all is refused',
+     dict(read_only=True, lo=2, hi=50_000_000)),
+    ('caps.max_string_bytes', 256, 'longest string (lane id, frame id...) a message may hold',
+     dict(read_only=True, lo=8, hi=65536)),
+    ('caps.max_lights', 4096, 'a traffic-light message with more lights is dropped',
+     dict(read_only=True, lo=1, hi=1_000_000)),
+    ('caps.max_map_file_mb', 128, 'largest map_file read [MiB]', dict(read_only=True, lo=1,
+                                                                        hi=4096)),
+]]
+SPECS = {s.name: s for s in PARAMETERS}
 
 
 class PredictorNode(Node):
+    NODE_NAME = 'copad_predictor'
 
     def __init__(self, **kwargs):
         super().__init__('copad_predictor', **kwargs)
-        p = self.declare_parameter
-        self.checkpoint = p('checkpoint', '', _desc('checkpoint path; "" = shipped, "none" = CV',
-                                                    read_only=True)).value
-        self.device = p('device', 'cpu', _desc('torch device', read_only=True)).value
-        self.num_threads = p('num_threads', 2, _desc('torch threads', read_only=True,
-                                                     irange=(1, 64))).value
-        self.map_file = p('map_file', '', _desc('hdmap json file (instead of /v2x/map)',
-                                                read_only=True)).value
-        self.frame_id = p('frame_id', 'map', _desc('world frame of input and output')).value
-        self.min_history = p('min_history_steps', 2, _desc('valid steps needed to predict',
-                                                           irange=(1, 50))).value
-        drop_after = p('drop_after_s', 2.0, _desc('forget agents unseen this long [s]',
-                                                  read_only=True, frange=(0.1, 60.0))).value
-        self.max_agents = p('max_agents', 256, _desc('history capacity / per-frame cap',
-                                                     read_only=True, irange=(1, 100000))).value
-        self.rate_hz = p('predict_rate_hz', 0.0, _desc('0 = every frame', frange=(0.0, 100.0))).value
-        self.markers = p('publish_markers', True, _desc('publish RViz markers')).value
-        self.marker_rate_hz = p('marker_rate_hz', 2.0, _desc('markers published at most this often '
-                                                             '(visualisation only)', read_only=True,
-                                                             frange=(0.1, 100.0))).value
-        self.line_width = p('marker_line_width', 0.3, _desc('marker line width [m]',
-                                                            frange=(0.01, 5.0))).value
-        self.max_future_s = p('max_future_stamp_s', 5.0, _desc(
-            'a frame this far ahead is dropped unless the next confirms the jump [s]',
-            read_only=True, frange=(0.1, 3600.0))).value
+        v = self._declare_all()
+        self.checkpoint, self.num_threads = v['checkpoint'], v['num_threads']
+        self.map_file, self.frame_id = v['map_file'], v['frame_id']
+        self.min_history, self.max_agents = v['min_history_steps'], v['max_agents']
+        self.rate_hz, self.markers = v['predict_rate_hz'], v['publish_markers']
+        self.marker_rate_hz, self.line_width = v['marker_rate_hz'], v['marker_line_width']
+        self.max_future_s = v['max_future_stamp_s']
+        self.caps = InputCaps(
+            max_tracks_per_message=v['caps.max_tracks_per_message'],
+            max_map_lanes=v['caps.max_map_lanes'], max_lane_points=v['caps.max_lane_points'],
+            max_map_points=v['caps.max_map_points'], max_string_bytes=v['caps.max_string_bytes'],
+            max_lights=v['caps.max_lights'], max_map_file_bytes=v['caps.max_map_file_mb'] << 20)
+        self.device_requested = v['device']
+        self.device = self._choose_device(v['device'])
         self.stamp_guard = StampGuard(self.max_future_s)
-        period = p('diagnostics_period_s', 1.0, _desc('diagnostics period [s]', read_only=True,
-                                                      frange=(0.1, 60.0))).value
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.counts = dict(frames=0, predicted=0, skipped=0, dropped_messages=0, dropped_tracks=0,
+                           bad_map=0, bad_lights=0, resets=0, model_failures=0, bad_stamps=0,
+                           invalid_outputs=0, worker_restarts=0, refused_parameters=0)
+        self.dropped_by_reason: dict[str, int] = {}
+        self.invalid_by_reason: dict[str, int] = {}
+        self.last_problem = ''
 
-        self.forecaster = Forecaster(self.checkpoint, device=self.device,
-                                     num_threads=self.num_threads)
+        kwargs = dict(device=self.device, num_threads=self.num_threads)
+        try:
+            accepted = inspect.signature(Forecaster.__init__).parameters
+        except (TypeError, ValueError):
+            accepted = {}
+        if 'streaming' in accepted or any(p.kind is p.VAR_KEYWORD for p in accepted.values()):
+            kwargs['streaming'] = v['streaming']
+        self.forecaster = Forecaster(self.checkpoint, **kwargs)
         self.live = LivePredictor(self.forecaster, max_agents=self.max_agents,
-                                  drop_after_s=drop_after, min_history_steps=self.min_history,
-                                  frame_id=self.frame_id)
+                                  drop_after_s=v['drop_after_s'],
+                                  min_history_steps=self.min_history, frame_id=self.frame_id)
         self.history = self.live.history
         self.lanes = None
         self.lights: dict[str, str] = {}
         if self.map_file:
             self._load_map_file(self.map_file)
-        self.counts = dict(frames=0, predicted=0, skipped=0, dropped_messages=0, dropped_tracks=0,
-                           bad_map=0, bad_lights=0, resets=0, model_failures=0)
-        self.last_problem = ''
         self.rate = RateMeter()
         self.latency = LatencyStats()
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
-        self._pending = None            # (stamp_ns, receive_monotonic_ns, ids) of the newest frame
+        self._pending = None            # (stamp_ns, receive_monotonic_ns) of the newest frame
         self._last_predict = 0.0
         self._latest_for_markers = None
         self._closing = False
@@ -111,28 +223,87 @@ class PredictorNode(Node):
         self.pub = self.create_publisher(PredictionArray, 'v2x/predictions', PREDICTIONS_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, 'v2x/predictions/markers', 10)
         self.diag = DiagnosticsPublisher(self)
-        self.create_subscription(TrackArray, 'v2x/fused/tracks', self._on_tracks, TRACKS_QOS)
-        self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS)
-        self.create_subscription(TrafficLightArray, 'v2x/traffic_lights', self._on_lights, 10)
-        self.create_timer(period, self._publish_diagnostics)
+        if cdr_read is not None:
+            # Raw bytes: every length a message claims is checked before anything is allocated
+            # (rclpy's own deserialisation allocates whatever a length field says).
+            self.create_subscription(TrackArray, 'v2x/fused/tracks', self._on_tracks_raw,
+                                     TRACKS_QOS, raw=True)
+            self.create_subscription(LaneMap, 'v2x/map', self._on_map_raw, MAP_QOS, raw=True)
+            self.create_subscription(TrafficLightArray, 'v2x/traffic_lights', self._on_lights_raw,
+                                     10, raw=True)
+        else:
+            self.get_logger().warn('copad_msgs_py.cdr_read not available: message lengths are not '
+                                   'bounded before deserialisation')
+            self.create_subscription(TrackArray, 'v2x/fused/tracks', self._on_tracks, TRACKS_QOS)
+            self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS)
+            self.create_subscription(TrafficLightArray, 'v2x/traffic_lights', self._on_lights, 10)
+        self.create_timer(v['diagnostics_period_s'], self._publish_diagnostics)
         # Markers are built from Python objects (slow at 100+ agents): a timer in the executor
         # thread draws the newest prediction at marker_rate_hz, so inference never waits on them.
         self.create_timer(1.0 / self.marker_rate_hz, self._publish_markers)
-        self._worker = threading.Thread(target=self._work, name='copad-inference', daemon=True)
-        self._worker.start()
-        self.get_logger().info(f'model: {self.forecaster.name}'
+        self._worker = None
+        self._start_worker()
+        self.get_logger().info(f'model: {self.forecaster.name} on {self.device}'
                                + (f' ({self.forecaster.problem})' if self.forecaster.problem else ''))
 
     # ----------------------------------------------------------------- parameters
+    def _declare_all(self) -> dict:
+        """Declare every parameter; a bad value (type, range, not finite, empty) is a
+        StartupError: one line naming the parameter and what it may be."""
+        values = {}
+        overrides = getattr(self, '_parameter_overrides', {}) or {}
+        for spec in PARAMETERS:
+            try:
+                value = self.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+            except (InvalidParameterValueException, InvalidParameterTypeException,
+                    ParameterException) as exc:
+                given = overrides.get(spec.name)
+                given = given.value if given is not None else None
+                reason = spec.check(given) if given is not None else ''
+                raise StartupError(reason or f'parameter {spec.name}: '
+                                   f'{str(exc).splitlines()[0]} ({spec.text})') from None
+            reason = spec.check(value)
+            if reason:
+                raise StartupError(reason)
+            if isinstance(spec.default, float):
+                value = float(value)
+            values[spec.name] = value
+        return values
+
+    def _choose_device(self, device: str) -> str:
+        if device.startswith('cuda') and self.checkpoint != 'none':
+            import torch
+            if not torch.cuda.is_available():
+                self.get_logger().warn(f'device {device!r} requested but CUDA is not available: '
+                                       'running the model on the CPU')
+                return 'cpu'
+            index = int(device.split(':')[1]) if ':' in device else 0
+            if index >= torch.cuda.device_count():
+                raise StartupError(f'parameter device={device!r}: only '
+                                   f'{torch.cuda.device_count()} CUDA device(s)')
+        return device
+
     def _on_set_parameters(self, params):
         from rcl_interfaces.msg import SetParametersResult
+        for prm in params:
+            spec = SPECS.get(prm.name)
+            if spec is None:
+                continue                    # use_sim_time, QoS overrides: rclpy's own
+            reason = ('parameter {} is read-only'.format(prm.name) if spec.read_only
+                      else spec.check(prm.value))
+            if reason:
+                self.counts['refused_parameters'] += 1
+                self._problem(f'refused: {reason}')
+                return SetParametersResult(successful=False, reason=reason)
         for prm in params:
             if prm.name == 'min_history_steps':
                 self.min_history = self.live.min_history_steps = prm.value
             elif prm.name == 'predict_rate_hz':
-                self.rate_hz = prm.value
+                self.rate_hz = float(prm.value)
             elif prm.name == 'publish_markers':
                 self.markers = prm.value
+            elif prm.name == 'marker_line_width':
+                self.line_width = float(prm.value)
             elif prm.name == 'frame_id':
                 self.frame_id = self.live.frame_id = prm.value
         return SetParametersResult(successful=True)
@@ -142,6 +313,16 @@ class PredictorNode(Node):
         self.last_problem = what
         self.get_logger().warn(what, throttle_duration_sec=2.0)
 
+    def _on_tracks_raw(self, data: bytes) -> None:
+        received = time.monotonic_ns()
+        try:
+            arrays = cdr_read.decode_track_array(data, self.caps.cdr_limits())
+        except Exception as exc:  # noqa: BLE001 - a malformed message must not stop the node
+            self.counts['dropped_messages'] += 1
+            self._problem(f'dropped fused frame: {exc}')
+            return
+        self._on_arrays(arrays, received)
+
     def _on_tracks(self, msg: TrackArray) -> None:
         received = time.monotonic_ns()
         try:
@@ -150,15 +331,24 @@ class PredictorNode(Node):
             self.counts['dropped_messages'] += 1
             self._problem(f'dropped fused frame: {exc}')
             return
+        self._on_arrays(arrays, received)
+
+    def _on_arrays(self, arrays, received: int) -> None:
         if arrays.frame_id != self.frame_id:
             self.counts['dropped_messages'] += 1
-            self._problem(f'dropped fused frame in frame {arrays.frame_id!r} (expected '
+            self._problem(f'dropped fused frame in frame {arrays.frame_id[:64]!r} (expected '
                           f'{self.frame_id!r})')
+            return
+        if not -_STAMP_LIMIT_NS <= arrays.stamp_ns < _STAMP_LIMIT_NS:
+            self.counts['dropped_messages'] += 1
+            self.counts['bad_stamps'] += 1
+            self._problem(f'dropped fused frame: stamp {arrays.stamp_ns} ns out of range')
             return
         before = self.stamp_guard.dropped
         frames = self.stamp_guard.admit(arrays.stamp_ns, arrays)
         if self.stamp_guard.dropped > before:
             self.counts['dropped_messages'] += self.stamp_guard.dropped - before
+            self.counts['bad_stamps'] += self.stamp_guard.dropped - before
             self._problem(f'fused frame: {self.stamp_guard.last_reason}')
         for frame in frames:
             self._store(frame, received)
@@ -168,6 +358,8 @@ class PredictorNode(Node):
             report = self.live.add_frame(arrays)
             if report.dropped_tracks:
                 self.counts['dropped_tracks'] += report.dropped_tracks
+                for reason, n in getattr(report, 'reasons', {}).items():
+                    self.dropped_by_reason[reason] = self.dropped_by_reason.get(reason, 0) + n
                 self._problem(report.problem)
             if report.reset:
                 self.counts['resets'] += 1
@@ -178,19 +370,47 @@ class PredictorNode(Node):
             self._pending = (arrays.stamp_ns, received)
             self._cond.notify()
 
+    def _set_map(self, map_id: str, lanes: list, where: str) -> None:
+        from copad_dataset.scene import HDMap
+        # An HDMap object: the model's lane vectors are computed once per map, not per frame.
+        hd_map = HDMap(map_id=map_id, lanes={lane.lane_id: lane for lane in lanes})
+        check_hdmap(hd_map, self.caps, where)
+        self.lanes = hd_map
+        self.get_logger().info(f'map {map_id[:64]!r}: {len(lanes)} lanes')
+
+    def _map_refused(self, exc: Exception) -> None:
+        self.counts['bad_map'] += 1
+        self._problem(f'ignored map message (kept the previous map): {exc}')
+
+    def _on_map_raw(self, data: bytes) -> None:
+        try:
+            cdr_read.check_lane_map(data, self.caps.cdr_limits())   # before any allocation
+            msg = deserialize_message(data, LaneMap)
+            self._set_map(str(msg.map_id), convert.lane_map_to_lanes(msg), 'map message')
+        except Exception as exc:  # noqa: BLE001
+            self._map_refused(exc)
+
     def _on_map(self, msg: LaneMap) -> None:
         try:
-            from copad_dataset.scene import HDMap
-            lanes = convert.lane_map_to_lanes(msg)
-            # An HDMap object: the model's lane vectors are computed once per map, not per frame.
-            self.lanes = HDMap(map_id=msg.map_id, lanes={lane.lane_id: lane for lane in lanes})
-            self.get_logger().info(f'map {msg.map_id!r}: {len(lanes)} lanes')
+            self._set_map(str(msg.map_id), convert.lane_map_to_lanes(msg), 'map message')
         except Exception as exc:  # noqa: BLE001
-            self.counts['bad_map'] += 1
-            self._problem(f'ignored map message (kept the previous map): {exc}')
+            self._map_refused(exc)
+
+    def _on_lights_raw(self, data: bytes) -> None:
+        try:
+            check_lights_cdr(data, self.caps)
+            msg = deserialize_message(data, TrafficLightArray)
+        except Exception as exc:  # noqa: BLE001
+            self.counts['bad_lights'] += 1
+            self._problem(f'ignored traffic-light message: {exc}')
+            return
+        self._on_lights(msg)
 
     def _on_lights(self, msg: TrafficLightArray) -> None:
         try:
+            if len(msg.lights) > self.caps.max_lights:
+                raise InputRefused(f'{len(msg.lights)} lights, at most {self.caps.max_lights} '
+                                   'allowed (caps.max_lights)')
             d = convert.lights_msg_to_arrays(msg)
             self.lights = dict(zip(d['lane_id'].tolist(), d['color'][:, 0].tolist()))
         except Exception as exc:  # noqa: BLE001
@@ -198,13 +418,37 @@ class PredictorNode(Node):
             self._problem(f'ignored traffic-light message: {exc}')
 
     def _load_map_file(self, path: str) -> None:
-        from copad_dataset.reader import read_hdmap
+        from copad_predictor.bounded_input import read_map_file
         try:
-            self.lanes = read_hdmap(Path(path))
-        except Exception as exc:  # noqa: BLE001
-            self.get_logger().error(f'map_file {path}: {exc}; waiting for /v2x/map instead')
+            self.lanes = read_map_file(path, self.caps)
+            self.get_logger().info(f'map_file {path}: {len(self.lanes.lanes)} lanes')
+        except Exception as exc:  # noqa: BLE001 - one line, then the node waits for /v2x/map
+            self.counts['bad_map'] += 1
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            if not reason.startswith(path):
+                reason = f'{path}: {reason}'
+            self.last_problem = f'map_file {reason}'
+            self.get_logger().error(f'map_file {reason}; waiting for /v2x/map instead')
 
     # ----------------------------------------------------------------- inference
+    def _start_worker(self) -> None:
+        self._worker = threading.Thread(target=self._worker_main, name='copad-inference',
+                                        daemon=True)
+        self._worker.start()
+
+    def _worker_main(self) -> None:
+        """The inference loop, restarted (and counted) whenever it fails: a failure is never
+        left as a dead thread behind a live node."""
+        while not self._closing:
+            try:
+                self._work()
+                return
+            except Exception as exc:  # noqa: BLE001
+                self.counts['worker_restarts'] += 1
+                self.last_problem = f'inference worker failed and was restarted: {exc!r}'
+                self.get_logger().error(self.last_problem, throttle_duration_sec=2.0)
+                time.sleep(0.05)
+
     def _work(self) -> None:
         while True:
             with self._cond:
@@ -212,10 +456,12 @@ class PredictorNode(Node):
                     self._cond.wait(0.2)
                 if self._closing:
                     return
-                if self.rate_hz > 0 and time.monotonic() - self._last_predict < 1.0 / self.rate_hz:
-                    self._cond.wait(max(0.0, 1.0 / self.rate_hz -
-                                        (time.monotonic() - self._last_predict)))
-                    continue
+                rate = self.rate_hz
+                if rate > 0:
+                    left = 1.0 / rate - (time.monotonic() - self._last_predict)
+                    if left > 0:
+                        self._cond.wait(min(left, 1.0))    # bounded: never an overflow
+                        continue
                 stamp_ns, received = self._pending
                 self._pending = None
                 snap = self.live.snapshot()
@@ -232,6 +478,13 @@ class PredictorNode(Node):
         if fallback_reason:
             self.counts['model_failures'] += 1
             self._problem(f'model failed, constant velocity used: {fallback_reason}')
+        arrays, removed = check_prediction(arrays)       # every published number finite
+        if removed:
+            self.counts['invalid_outputs'] += sum(removed.values())
+            for reason, n in removed.items():
+                self.invalid_by_reason[reason] = self.invalid_by_reason.get(reason, 0) + n
+            self._problem('removed agents from the output: ' + ', '.join(
+                f'{k}: {n}' for k, n in removed.items()))
         # Serialized straight from numpy (copad_msgs_py.cdr): building ~20k Point objects per
         # frame would cost more than the model.
         self.pub.publish(encode_prediction_array(arrays))
@@ -268,6 +521,11 @@ class PredictorNode(Node):
 
     # ----------------------------------------------------------------- diagnostics
     def _publish_diagnostics(self) -> None:
+        if self._worker is not None and not self._worker.is_alive() and not self._closing:
+            self.counts['worker_restarts'] += 1          # died outside the restart loop
+            self.last_problem = 'inference worker thread had ended: restarted'
+            self.get_logger().error(self.last_problem)
+            self._start_worker()
         with self._lock:
             agents = len(self.history)
         lat = self.latency.summary_ms()
@@ -278,10 +536,19 @@ class PredictorNode(Node):
         if self.lanes is None:
             level = max(level, WARN)
             message = message if message != 'ok' else 'no map yet'
-        values = dict(model=self.forecaster.name, rate_hz=self.rate.rate(), agents=agents,
-                      latency_p50_ms=lat['p50_ms'], latency_p99_ms=lat['p99_ms'],
+        values = dict(model=self.forecaster.name, device=self.device, rate_hz=self.rate.rate(),
+                      agents=agents, latency_p50_ms=lat['p50_ms'], latency_p99_ms=lat['p99_ms'],
                       map_lanes=len(self.lanes.lanes) if self.lanes is not None else 0,
                       last_problem=self.last_problem, **self.counts)
+        values.update({f'dropped_tracks.{k}': n for k, n in sorted(self.dropped_by_reason.items())})
+        values.update({f'invalid_outputs.{k}': n for k, n in sorted(self.invalid_by_reason.items())})
+        stats = getattr(self.forecaster, 'stats', None)
+        if callable(stats):                  # streaming inference: model time, cache, resets
+            try:
+                for k, val in dict(stats()).items():
+                    values.setdefault(str(k), val)
+            except Exception as exc:  # noqa: BLE001 - diagnostics must not fail with it
+                values['forecaster_stats_error'] = f'{type(exc).__name__}: {exc}'
         self.diag.publish([self.diag.status('copad_predictor: prediction', level, message, values,
                                             hardware_id='copad_predictor')])
 
@@ -289,7 +556,8 @@ class PredictorNode(Node):
         with self._cond:
             self._closing = True
             self._cond.notify_all()
-        self._worker.join(timeout=5)
+        if self._worker is not None:
+            self._worker.join(timeout=5)
 
     def count_callback_error(self, exc: Exception) -> None:
         self.counts['callback_errors'] = self.counts.get('callback_errors', 0) + 1
@@ -297,7 +565,11 @@ class PredictorNode(Node):
 
 
 def main(args=None) -> None:
-    run_node(PredictorNode, args)
+    try:
+        run_node(PredictorNode, args)
+    except StartupError as exc:     # a run_node that does not print StartupError itself
+        print(f'[copad_predictor] cannot start: {exc}', file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
 
 
 if __name__ == '__main__':
