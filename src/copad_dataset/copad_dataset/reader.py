@@ -75,9 +75,10 @@ class _NotFast(Exception):
     """The fast path found something only the slow path reports exactly (file, line, column)."""
 
 
-#: Bytes the fast path leaves to the slow path: quoting, whitespace (the slow path strips cells),
-#: carriage returns and blank lines (line numbers).
-_FAST_DECLINE = (b'"', b' ', b'\t', b'\r', b'\n\n')
+#: Bytes the fast path leaves to the slow path: quoting. (Whitespace around text cells is
+#: checked on the distinct values after parsing; blank lines and short or long lines show up in
+#: the line and separator counts.)
+_FAST_DECLINE = (b'"',)
 #: Set to False to read every file with the slow path (tests, benchmarks).
 FAST_PATH = _pd is not None
 #: Files read per path in this process: 'fast' (accepted by the fast path), 'declined' (not
@@ -118,8 +119,10 @@ def _read_table_fast(path: str, expected: tuple[str, ...], float_columns: tuple[
     if rows < 1 or data.count(b',') != (len(header) - 1) * n_lines:
         return None
     try:
+        # Text columns as str objects (never converted: '007' stays '007'); numbers parsed by
+        # the C engine (inferred: asking for float64 per column costs more than checking it).
         df = _pd.read_csv(io.BytesIO(data), engine='c', encoding='utf-8',
-                          dtype={c: (np.float64 if c in float_columns else object) for c in header},
+                          dtype={c: object for c in header if c not in float_columns},
                           keep_default_na=False, na_values={c: [''] for c in missing_ok})
     except Exception:  # noqa: BLE001 - any parser complaint: the slow path says exactly what
         return None
@@ -129,11 +132,16 @@ def _read_table_fast(path: str, expected: tuple[str, ...], float_columns: tuple[
     for name in header:
         col = df[name].to_numpy()
         if name in float_columns:
-            columns[name] = np.ascontiguousarray(col, dtype=np.float64)
+            if col.dtype.kind == 'i' and (np.abs(col) < 2 ** 53).all() and col.all():
+                col = col.astype(np.float64)        # integer text: exactly its float value
+                #                                     (a 0 might have been '-0': slow path)
+            elif col.dtype != np.float64:
+                return None                         # text in a number column, huge integers
+            columns[name] = col
             continue
         idx, uniq = _pd.factorize(col, use_na_sentinel=False)
-        if not all(isinstance(u, str) for u in uniq):
-            return None
+        if any(u != u.strip() for u in uniq):
+            return None                             # the slow path strips cells
         uniq = np.asarray(uniq, dtype=str) if len(uniq) else np.zeros(0, '<U1')
         columns[name] = uniq[idx]
         codes[name] = (uniq, idx)
@@ -336,7 +344,6 @@ def _view_from_table(table: _Table, path: str, cooperative: bool, strict: bool,
     v_y = _floats(table, 'v_y', allow_missing=True)
     stamp, step = _snap_to_grid(table, f['timestamp'], report)
     r = len(table)
-    empty = np.full(r, '', dtype='<U1')
     col = table.columns
     view = ViewTracks(
         timestamp=stamp,
@@ -348,10 +355,10 @@ def _view_from_table(table: _Table, path: str, cooperative: bool, strict: bool,
         size=np.stack([f['length'], f['width'], f['height']], axis=1),
         heading=f['theta'],
         velocity=np.stack([v_x, v_y], axis=1),
-        vic_tag=col['vic_tag'] if cooperative else empty,
-        from_side=col['from_side'] if cooperative else empty,
-        car_side_id=col['car_side_id'] if cooperative else empty,
-        road_side_id=col['road_side_id'] if cooperative else empty,
+        vic_tag=col['vic_tag'] if cooperative else np.full(r, '', dtype='<U1'),
+        from_side=col['from_side'] if cooperative else np.full(r, '', dtype='<U1'),
+        car_side_id=col['car_side_id'] if cooperative else np.full(r, '', dtype='<U1'),
+        road_side_id=col['road_side_id'] if cooperative else np.full(r, '', dtype='<U1'),
     )
     missing_id = view.track_id == ''
     if missing_id.any():
@@ -362,9 +369,10 @@ def _view_from_table(table: _Table, path: str, cooperative: bool, strict: bool,
     # Sort by (grid step, id, file order): stable, and duplicates end up adjacent even when
     # their float timestamps differ by sub-microsecond text noise.
     order = np.lexsort((np.arange(r), view.track_id, step))
+    lines = table.lines
     if (order != np.arange(r)).any():
         report.add('unsorted', 1, path=path, detail='rows re-sorted by (timestamp, id)')
-    view, step, lines = view.take(order), step[order], table.lines[order]
+        view, step, lines = view.take(order), step[order], lines[order]
     view, step = _drop_duplicates(path, view, step, lines, strict, report)
 
     missing_v = np.isnan(view.velocity).any(axis=1)
@@ -373,7 +381,7 @@ def _view_from_table(table: _Table, path: str, cooperative: bool, strict: bool,
         report.add('velocity_from_positions', int(missing_v.sum()), path=path,
                    detail='empty v_x/v_y filled from position differences')
     if fix_headings:
-        view, flipped = unflip_headings(view)
+        view.heading, flipped = _unflip(view)
         report.add('heading_flip', flipped, path=path, detail='heading turned by pi')
     return ViewFile(view, report, city, intersect_id, cooperative, path)
 
@@ -567,12 +575,23 @@ def unflip_headings(view: ViewTracks, *, min_speed: float = 1.0, tolerance: floa
     alike. Limitation: a vehicle reversing fast enough for reliable motion votes *and* showing
     flips is resolved towards its motion (its true heading would then be turned).
     """
-    heading = np.array(view.heading, dtype=np.float64, copy=True)
     out = view.take(np.arange(len(view)))
-    out.heading = heading
+    out.heading, fixed = _unflip(view, min_speed=min_speed, tolerance=tolerance,
+                                 window_s=window_s, min_displacement=min_displacement,
+                                 min_votes=min_votes, evidence_margin=evidence_margin,
+                                 max_gap_s=max_gap_s, max_unvoted_share=max_unvoted_share)
+    return out, fixed
+
+
+def _unflip(view: ViewTracks, *, min_speed: float = 1.0, tolerance: float = np.pi / 6,
+            window_s: float = 1.0, min_displacement: float = 2.0, min_votes: int = 3,
+            evidence_margin: float = 0.5, max_gap_s: float = 1.0,
+            max_unvoted_share: float = 1 / 3) -> tuple[np.ndarray, int]:
+    """:func:`unflip_headings` without copying the view: (new heading array, rows fixed)."""
+    heading = np.array(view.heading, dtype=np.float64, copy=True)
     r = len(view)
     if r < 2:
-        return out, 0
+        return heading, 0
     order, first = _track_order(view)
     t = view.timestamp[order]
     h = heading[order]
@@ -581,7 +600,7 @@ def unflip_headings(view: ViewTracks, *, min_speed: float = 1.0, tolerance: floa
     jump = np.zeros(r, dtype=bool)
     jump[1:] = ~seg_start[1:] & (np.abs(_wrap(h[1:] - h[:-1])) > np.pi - tolerance)
     if not jump.any():
-        return out, 0
+        return heading, 0
     seg = np.cumsum(seg_start) - 1
     n_seg = int(seg[-1]) + 1
     start = np.flatnonzero(seg_start)                       # (S,) first row of each segment
@@ -615,7 +634,7 @@ def unflip_headings(view: ViewTracks, *, min_speed: float = 1.0, tolerance: floa
     flip = act[seg] & (parity == np.where(keep0[seg], 1, 0))
     rows = order[flip]
     heading[rows] = _wrap(heading[rows] + np.pi)
-    return out, int(flip.sum())
+    return heading, int(flip.sum())
 
 
 # ----------------------------------------------------------------------------------- lights

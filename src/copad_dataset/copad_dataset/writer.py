@@ -34,9 +34,35 @@ def format_float(x: float) -> str:
     return repr(x)
 
 
+def _by_value(values: np.ndarray, fmt) -> list[str]:
+    """``[fmt(v) for v in values]``, calling ``fmt`` once per distinct bit pattern (sizes, z,
+    timestamps, labels repeat a lot; -0.0 and 0.0 stay distinct)."""
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    if len(v) < 64:
+        return [fmt(x) for x in v.tolist()]
+    uniq, inverse = np.unique(v.view(np.int64), return_inverse=True)
+    if len(uniq) > 0.7 * len(v):    # mostly distinct: the lookup would not pay
+        return [fmt(x) for x in v.tolist()]
+    texts = np.array([fmt(x) for x in uniq.view(np.float64).tolist()], dtype=object)
+    return texts[inverse].tolist()
+
+
+def _reprs(values: list[float]) -> list[str]:
+    # Python floats' repr is the shortest exact form (np.float64's repr is not); map() keeps the
+    # loop in C. NaN -> '' (an empty CSV field).
+    texts = list(map(repr, values))
+    if 'nan' in texts:
+        texts = ['' if t == 'nan' else t for t in texts]
+    return texts
+
+
 def _float_column(values: np.ndarray) -> list[str]:
-    # tolist() gives Python floats, whose repr is the shortest exact form (np.float64's repr is not).
-    return [format_float(v) for v in np.asarray(values, dtype=np.float64).tolist()]
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    if len(v) >= 64:
+        uniq, inverse = np.unique(v.view(np.int64), return_inverse=True)
+        if len(uniq) <= 0.7 * len(v):    # repeated values (sizes, z): format each once
+            return np.array(_reprs(uniq.view(np.float64).tolist()), dtype=object)[inverse].tolist()
+    return _reprs(v.tolist())
 
 
 #: A timestamp this close to the 0.1 s grid [s] is written as the grid value (the reader's
@@ -58,12 +84,7 @@ def format_timestamp(t: float) -> str:
 
 
 def _time_column(values: np.ndarray) -> list[str]:
-    t = np.asarray(values, dtype=np.float64)
-    k = np.rint(t * 10.0)
-    on = k / 10.0
-    if len(t) and bool((np.abs(t - on) <= ON_GRID_S).all()):
-        return ['%.1f' % v for v in on.tolist()]
-    return [format_timestamp(v) for v in t.tolist()]
+    return _by_value(values, format_timestamp)
 
 
 def _str_column(values: np.ndarray) -> list[str]:
@@ -91,12 +112,23 @@ def _optional_str_column(values: np.ndarray, r: int, name: str) -> list[str]:
 
 def atomic_write_text(path: str | PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically, creating parent folders."""
+    atomic_write_bytes(path, text.encode('utf-8'))
+
+
+def atomic_copy(src: str | PathLike, dst: str | PathLike) -> None:
+    """Copy the file ``src`` to ``dst`` byte for byte, atomically (creating parent folders)."""
+    with open(src, 'rb') as f:
+        atomic_write_bytes(dst, f.read())
+
+
+def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file + ``os.replace``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
     try:
-        with os.fdopen(fd, 'w', encoding='utf-8', newline='') as f:
-            f.write(text)
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -107,6 +139,15 @@ def atomic_write_text(path: str | PathLike, text: str) -> None:
 
 
 def _csv_text(header: tuple[str, ...], columns: list[list[str]]) -> str:
+    """The CSV text, as ``csv.writer(lineterminator='\\n')`` writes it. Fields are joined
+    directly when none needs quoting (checked by counting separators over the whole text);
+    otherwise the csv module quotes them."""
+    rows = len(columns[0]) if columns else 0
+    if rows:
+        body = '\n'.join(map(','.join, zip(*columns)))
+        if (body.count(',') == (len(columns) - 1) * rows and body.count('\n') == rows - 1
+                and '"' not in body and '\r' not in body and len(columns) > 1):
+            return ','.join(header) + '\n' + body + '\n'
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator='\n')
     w.writerow(header)

@@ -150,6 +150,18 @@ VARIANTS = {
     'negative_zero': lambda L: _cell(L, 3, 'theta', '-0.0'),
     'hex_float': lambda L: _cell(L, 3, 'z', '0x10'),
     'underscore_float': lambda L: _cell(L, 3, 'z', '1_0'),
+    'integer_column': lambda L: [L[0]] + [_cell([L[0], x], 2, 'length', str(3 + i % 4))[1]
+                                          for i, x in enumerate(L[1:])],
+    'integer_column_negative_zero': lambda L: [L[0]] + [
+        _cell([L[0], x], 2, 'z', '-0' if i == 3 else str(i % 3))[1] for i, x in enumerate(L[1:])],
+    'integer_column_huge': lambda L: _cell(L, 3, 'z', '123456789012345678901234567890'),
+    'bool_like_column': lambda L: [L[0]] + [_cell([L[0], x], 2, 'z', 'True')[1] for x in L[1:]],
+    'space_around_number': lambda L: _cell(L, 3, 'x', ' 419853.47 '),
+    'whitespace_only_velocity': lambda L: _cell(L, 3, 'v_x', ' '),
+    'whitespace_only_theta': lambda L: _cell(L, 3, 'theta', '  '),
+    'tab_in_id': lambda L: _cell(L, 3, 'id', '\t201'),
+    'space_in_tag': lambda L: _cell(L, 3, 'tag', 'AV '),
+    'blank_lines_at_end': lambda L: L + ['', ''],
     'not_utf8': None,    # bytes, see below
     'no_trailing_newline': 'no-newline',
 }
