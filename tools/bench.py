@@ -251,8 +251,9 @@ def section_model(a) -> tuple[dict, list]:
         th = pb.bench_threads(live_model, agents=64, block=6, rounds=3, warmup=3)
         data['threads'] = th
         for r in th['cells']:
+            hog = 'with a CPU hog' if r['contention'] else 'as is'
             rows.append((f'node path 64 agents, {r["threads"]} thread(s), OMP_WAIT_POLICY='
-                         f'{r["omp_wait_policy"]}, {"with a CPU hog" if r["contention"] else "as is"}',
+                         f'{r["omp_wait_policy"]}, {hog}',
                          f'p50 / p90 {_f(r["p50_ms"], ".1f")} / {_f(r["p90_ms"], ".1f")} ms',
                          f'CPU p50 {_cpu(r)}; {r["n"]} frames in {th["rounds"]} interleaved '
                          f'rounds'))

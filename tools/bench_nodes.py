@@ -395,7 +395,8 @@ def _ms(v) -> float:
 class NodeBench:
     """Both nodes + the probe on one leased domain; :meth:`replay` plays one bag through them."""
 
-    def __init__(self, work: Path, checkpoint: str = '', extra_predictor_params: dict | None = None):
+    def __init__(self, work: Path, checkpoint: str = '', extra_predictor_params: dict | None = None,
+                 predictor_env: dict | None = None):
         import psutil
 
         from copad_testing.isolation import DomainLease, ProcessGroup, isolated_env
@@ -411,7 +412,8 @@ class NodeBench:
             for k, v in params.items():
                 pargs += ['-p', f'{k}:={v}']
             self.fusion = self.group.start('fusion', ['copad-fusion-node', '--ros-args'])
-            self.predictor = self.group.start('predictor', ['copad-predictor-node', *pargs])
+            self.predictor = self.group.start('predictor', ['copad-predictor-node', *pargs],
+                                              env={**self.env, **(predictor_env or {})})
             self.ps = {'fusion': psutil.Process(self.fusion.pid),
                        'predictor': psutil.Process(self.predictor.pid)}
             self.probe = Probe(self.lease.domain_id)
@@ -619,7 +621,7 @@ def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
         agents=AGENTS, rates=RATES, scenes: int = 4, checkpoint: str = '',
         seed: int = 0, predictor_params: dict | None = None,
         markers_baseline: bool = True, duration: float | None = None,
-        markers_repeats: int | None = None) -> dict:
+        markers_repeats: int | None = None, predictor_env: dict | None = None) -> dict:
     """The whole node benchmark; returns the result dict (see module doc).
 
     Defaults: ``duration`` 20 s of bag per replay (quick 10), ``markers_repeats`` 3 (quick 0),
@@ -646,8 +648,9 @@ def run(out: Path | str = ROOT / 'build' / 'bench', *, quick: bool = False,
             'skipped_at_1x': 0, 'rss_slope_mb_per_min': TARGET_SLOPE_MB_MIN},
         'load_average_before': os.getloadavg(), 'cpu_count': os.cpu_count(),
         'markers_repeats': markers_repeats}
-    bench = NodeBench(out / 'nodes_run', checkpoint, predictor_params)
+    bench = NodeBench(out / 'nodes_run', checkpoint, predictor_params, predictor_env)
     res['predictor_params'] = dict(predictor_params or {})
+    res['predictor_env'] = dict(predictor_env or {})
     try:
         res['model'] = bench.model
         res['latency_1x'] = {}
@@ -747,12 +750,16 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
             f'{_f(res.get("load_average_after", [math.nan])[0], ".2f")}',
             f'{res.get("cpu_count")} CPUs; replays of {_f(res.get("replay_bag_seconds"), "g")} s '
             'of bag')]
+    extra = {**res.get('predictor_params', {}), **res.get('predictor_env', {})}
+    if extra:
+        out.append(('predictor parameters / environment',
+                    ', '.join(f'{k}={v}' for k, v in extra.items()), ''))
     for n, r in res.get('latency_1x', {}).items():
         lat, a = r['latency'], r['latency_all_frames']
         out.append((f'{n} agents 1x: latency p50 / p99 over all frames (miss = +inf)',
                     f'{_f(a["p50_ms"])} / {_f(a["p99_ms"])} ms',
-                    f'{a["misses"]} misses of {a["frames"]} frames; '
-                    + _target(int(n), 1.0, a)))
+                    '; '.join(x for x in (f'{a["misses"]} misses of {a["frames"]} frames',
+                                          _target(int(n), 1.0, a)) if x)))
         out.append((f'{n} agents 1x: latency p50 / p99 over predicted frames',
                     f'{_f(lat["p50_ms"])} / {_f(lat["p99_ms"])} ms',
                     f'{lat["count"]} predicted frames'))
@@ -809,7 +816,8 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
             s = soak[name]
             out.append((f'soak {soak["minutes"]:g} min: {name} RSS first / last / max',
                         f'{_f(s["rss_first_mb"])} / {_f(s["rss_last_mb"])} / '
-                        f'{_f(s["rss_max_mb"])} MB', f'sampled every {soak["sample_period_s"]:g} s'))
+                        f'{_f(s["rss_max_mb"])} MB',
+                        f'sampled every {soak["sample_period_s"]:g} s'))
             out.append((f'soak {soak["minutes"]:g} min: {name} RSS slope',
                         f'{_f(s["slope_mb_per_min"], ".2f")} MB/min',
                         f'target no growth (< {TARGET_SLOPE_MB_MIN:g} MB/min): '
@@ -860,6 +868,9 @@ def main(argv=None) -> int:
                     help="predictor checkpoint ('' = the shipped one, 'none' = constant velocity)")
     ap.add_argument('--no-markers-baseline', action='store_true',
                     help='same as --markers-repeats 0')
+    ap.add_argument('--predictor-env', action='append', default=[], metavar='NAME=VALUE',
+                    help='environment variable of the predictor process (repeatable), e.g. '
+                         'OMP_WAIT_POLICY=PASSIVE')
     ap.add_argument('-p', '--predictor-param', action='append', default=[], metavar='NAME:=VALUE',
                     help='extra copad-predictor-node parameter (repeatable), e.g. '
                          'publish_markers:=false')
@@ -870,10 +881,16 @@ def main(argv=None) -> int:
             ap.error(f'--predictor-param {item!r}: expected NAME:=VALUE')
         k, v = item.split(':=', 1)
         params[k] = v
+    env = {}
+    for item in a.predictor_env:
+        if '=' not in item:
+            ap.error(f'--predictor-env {item!r}: expected NAME=VALUE')
+        k, v = item.split('=', 1)
+        env[k] = v
     res = run(a.out, quick=a.quick, soak_minutes=a.soak_minutes, data_dir=a.data_dir,
               agents=a.agents, rates=a.rates, scenes=a.scenes, checkpoint=a.checkpoint,
               predictor_params=params, markers_baseline=not a.no_markers_baseline,
-              duration=a.duration, markers_repeats=a.markers_repeats)
+              duration=a.duration, markers_repeats=a.markers_repeats, predictor_env=env)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / 'bench_nodes.json').write_text(json.dumps(res, indent=1, default=str))
     md = markdown('End-to-end nodes', rows(res))
