@@ -84,6 +84,8 @@ class DemandConfig:
     platoon_amplitude: float = 0.0       # relative swing of the rates (0..1)
     kerb_stop_p: float = 0.0             # share of cars/vans/buses that stop at the kerb
     slow_p: float = 0.0                  # share of motor vehicles that are slow variants
+    #: Relative weights of the movements straight, left, right (see :data:`TURN_WEIGHTS`).
+    turn_weights: tuple[float, float, float] = (3.0, 1.0, 1.0)
 
     def scaled(self, factor_vehicles: float, factor_vru: float) -> 'DemandConfig':
         return replace(self, vehicles_per_h=self.vehicles_per_h * factor_vehicles,
@@ -99,7 +101,7 @@ DENSE_DEMAND = NORMAL_DEMAND.scaled(1.8, 2.0)
 REALISTIC_DEMAND = DemandConfig(vehicles_per_h=480.0, bicycles_per_h=90.0,
                                 pedestrians_per_h=150.0, heterogeneous=True,
                                 run_factor=(0.5, 1.4), platoon_amplitude=0.6,
-                                kerb_stop_p=0.08, slow_p=0.06)
+                                kerb_stop_p=0.08, slow_p=0.06, turn_weights=(2.0, 1.2, 1.2))
 REALISTIC_DENSE_DEMAND = REALISTIC_DEMAND.scaled(1.5, 1.8)
 
 #: Driver variants per class and run (heterogeneous demand).
@@ -195,7 +197,8 @@ def movement(spec: JunctionSpec, from_arm: int, to_arm: int) -> str:
     return 'left' if turn > 0 else 'right'
 
 
-def destination_weights(spec: JunctionSpec, from_arm: int, stream: str) -> np.ndarray:
+def destination_weights(spec: JunctionSpec, from_arm: int, stream: str,
+                        turn_weights: tuple[float, float, float] | None = None) -> np.ndarray:
     """Probabilities of the exit arm of a trip from ``from_arm``.
 
     Vehicles and cyclists: arm weight x turning weight, no U-turns, no left turns for cyclists
@@ -210,7 +213,9 @@ def destination_weights(spec: JunctionSpec, from_arm: int, stream: str) -> np.nd
             # deadlock with left-turning cars in the junction centre (both wait for each other
             # forever, as teleporting is off). Real cyclists mostly turn left in two stages.
             banned = m == 'uturn' or (stream == 'bicycle' and m == 'left')
-            p[j] *= 0.0 if banned else TURN_WEIGHTS[m]
+            w = TURN_WEIGHTS if turn_weights is None else dict(zip(('straight', 'left', 'right'),
+                                                                    turn_weights))
+            p[j] *= 0.0 if banned else w[m]
     return p / p.sum()
 
 
@@ -224,13 +229,13 @@ def make_departures(spec: JunctionSpec, horizon_s: float, seed: int,
         run_rng = np.random.default_rng([int(seed), 1000])
         scale = spec.demand_scale * run_rng.uniform(*config.run_factor)
     # A roundabout's arms end at its ring, and the junction itself shortens every arm a little.
-    arm_len = ARM_LENGTH_M - spec.roundabout_radius
+    arm_len = spec.arm_length - spec.roundabout_radius
     for i, _arm in enumerate(spec.arms):
         for s, (stream, rate) in enumerate((('vehicle', config.vehicles_per_h),
                                             ('bicycle', config.bicycles_per_h),
                                             ('pedestrian', config.pedestrians_per_h))):
             rng = np.random.default_rng([int(seed), i, s])
-            p = destination_weights(spec, i, stream)
+            p = destination_weights(spec, i, stream, config.turn_weights)
             phase = (100.0, 0.0)
             if config.heterogeneous:
                 prng = np.random.default_rng([int(seed), 1001, i, s])

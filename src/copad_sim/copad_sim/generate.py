@@ -114,7 +114,8 @@ def simulate_run(task: RunTask, cfg: GenerateConfig) -> list[Scene]:
         routes = write_routes(spec, Path(tmp) / 'run.rou.xml', n_steps * STEP_S, demand_seed,
                               cfg.demand)
         record = run_simulation(net, routes, n_steps, sumo_seed,
-                                pad_ends=cfg.profile != 'legacy')
+                                pad_ends=cfg.profile != 'legacy',
+                                speed_wander=cfg.profile != 'legacy')
     run_tenth = (BASE_TIME_S + _SPLIT_CODE[task.split] * 10_000_000 + task.run_index * 3600) * 10
     scenes = []
     for w in range(task.n_windows):

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import os
 import subprocess
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -83,6 +83,8 @@ class JunctionSpec:
     bike_lane: bool = True                    # False: cyclists ride on the driving lanes
     roundabout_radius: float = 0.0            # > 0: a one-lane roundabout of this radius [m]
     demand_scale: float = 1.0                 # multiplies every stream's rate (capacity)
+    #: Centre to outer end of every arm [m]; longer than the roadside range (100 m).
+    arm_length: float = ARM_LENGTH_M
 
     @property
     def kind(self) -> str:
@@ -172,10 +174,16 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
     # An unsignalised priority junction: the minor roads (narrow, curved) yield without a stop.
     'yield4': JunctionSpec(
         name='yield4', map_number=110, offset=(420870.0, 4732380.0), ground_z=19.0,
-        control='priority', speed=11.11, lane_width=3.25, demand_scale=0.6,
+        control='priority', speed=11.11, lane_width=3.25, demand_scale=0.9,
         arms=(Arm('E', 0.0, 1, 1, 1.2), Arm('N', 85.0, 1, 1, 0.5, curve_deg=25.0),
               Arm('W', 180.0, 1, 1, 1.2), Arm('S', 265.0, 1, 1, 0.5, curve_deg=-20.0))),
 }
+
+#: Arms of the realistic junctions [m]: still longer than the roadside range, but less of the
+#: network is free-flow road far from the junction, where real recordings have no tracks.
+REALISTIC_ARM_LENGTH_M = 140.0
+REALISTIC_JUNCTIONS = {k: replace(v, arm_length=REALISTIC_ARM_LENGTH_M)
+                       for k, v in REALISTIC_JUNCTIONS.items()}
 
 #: Every junction by name (legacy and realistic names never clash).
 JUNCTIONS: dict[str, JunctionSpec] = {**LEGACY_JUNCTIONS, **REALISTIC_JUNCTIONS}
@@ -200,9 +208,9 @@ def sumo_bin(tool: str) -> str:
     return os.path.join(sumo.SUMO_HOME, 'bin', tool)
 
 
-def _outer_xy(arm: Arm) -> tuple[float, float]:
+def _outer_xy(spec: JunctionSpec, arm: Arm) -> tuple[float, float]:
     a = math.radians(arm.angle_deg + arm.curve_deg)
-    return ARM_LENGTH_M * math.cos(a), ARM_LENGTH_M * math.sin(a)
+    return spec.arm_length * math.cos(a), spec.arm_length * math.sin(a)
 
 
 def _hub_xy(spec: JunctionSpec, arm: Arm) -> tuple[float, float]:
@@ -218,9 +226,10 @@ def _arm_shape(spec: JunctionSpec, arm: Arm) -> list[tuple[float, float]] | None
     if arm.curve_deg == 0.0:
         return None
     hx, hy = _hub_xy(spec, arm)
-    ox, oy = _outer_xy(arm)
+    ox, oy = _outer_xy(spec, arm)
     a = math.radians(arm.angle_deg)
-    cx, cy = hx + 0.5 * ARM_LENGTH_M * math.cos(a), hy + 0.5 * ARM_LENGTH_M * math.sin(a)
+    half = 0.5 * spec.arm_length
+    cx, cy = hx + half * math.cos(a), hy + half * math.sin(a)
     pts = []
     for k in range(21):
         t = k / 20
@@ -260,7 +269,7 @@ def nodes_xml(spec: JunctionSpec) -> str:
     else:
         lines.append(f'  <node id="C" x="0.00" y="0.00" type={quoteattr(spec.control)}/>')
     for arm in spec.arms:
-        x, y = _outer_xy(arm)
+        x, y = _outer_xy(spec, arm)
         lines.append(f'  <node id={quoteattr(arm.name)} x="{x:.2f}" y="{y:.2f}" type="priority"/>')
     lines.append('</nodes>')
     return '\n'.join(lines) + '\n'
@@ -291,6 +300,16 @@ def edges_xml(spec: JunctionSpec) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def connections_xml(spec: JunctionSpec) -> str:
+    """Plain connection XML: one prioritised pedestrian crossing over every arm at its hub."""
+    lines = ['<connections>']
+    for arm in spec.arms:
+        lines.append(f'  <crossing node={quoteattr(arm.hub)} '
+                     f'edges="{arm.in_edge} {arm.out_edge}" priority="true"/>')
+    lines.append('</connections>')
+    return '\n'.join(lines) + '\n'
+
+
 def build_network(spec: JunctionSpec, folder: str | os.PathLike) -> Path:
     """Write the plain XML of ``spec`` into ``folder`` and run netconvert; returns the .net.xml.
 
@@ -305,7 +324,8 @@ def build_network(spec: JunctionSpec, folder: str | os.PathLike) -> Path:
     cmd = [sumo_bin('netconvert'), '--node-files', str(nod), '--edge-files', str(edg),
            '--output-file', str(net),
            '--offset.disable-normalization', 'true',  # keep the centre at (0, 0)
-           '--crossings.guess', 'true', '--walkingareas', 'true',
+           '--crossings.guess', 'true' if spec.kind == 'signalised' else 'false',
+           '--walkingareas', 'true',
            '--tls.default-type', 'static',
            # U-turns only at the junction, not at the arms' dead ends (no routes use those).
            '--no-turnarounds.except-deadend', 'false', '--no-turnarounds.geometry', 'true',
@@ -316,6 +336,12 @@ def build_network(spec: JunctionSpec, folder: str | os.PathLike) -> Path:
            '--seed', '1']
     if spec.roundabout_radius > 0:
         cmd += ['--roundabouts.guess', 'true']
+    if spec.kind != 'signalised':
+        # Zebra crossings where pedestrians have priority (as the law says in China), instead of
+        # the guessed ones, where pedestrians wait for a gap in the traffic, often for minutes.
+        con = folder / f'{spec.name}.con.xml'
+        con.write_text(connections_xml(spec))
+        cmd += ['--connection-files', str(con)]
     env = dict(os.environ)
     env.setdefault('SUMO_HOME', str(Path(sumo_bin('netconvert')).parent.parent))
     res = subprocess.run(cmd, capture_output=True, text=True, env=env)

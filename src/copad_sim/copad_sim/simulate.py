@@ -75,24 +75,48 @@ def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float
 
 
 def run_simulation(net: str | os.PathLike, routes: str | os.PathLike, n_steps: int,
-                   seed: int, pad_ends: bool = False) -> SimRecord:
+                   seed: int, pad_ends: bool = False, speed_wander: bool = False) -> SimRecord:
     """Simulate ``n_steps`` steps of 0.1 s and record all agents and lights.
 
     Deterministic: the same files and seed give the same record. ``pad_ends``: smooth the first
     and last steps of each track as much as the rest (see :mod:`copad_sim.smoothing`; off in the
-    legacy profile, which keeps its old output).
+    legacy profile, which keeps its old output). ``speed_wander``: every vehicle's and cyclist's
+    desired speed drifts (see :func:`_wander`).
     """
     import libsumo as ls  # imported lazily: only the simulation needs it
 
     os.environ.setdefault('SUMO_HOME', str(Path(sumo_bin('sumo')).parent.parent))
     ls.start(sumo_command(net, routes, (n_steps + 1) * STEP_S, seed))
     try:
-        return _record(ls, n_steps, pad_ends)
+        return _record(ls, n_steps, pad_ends, seed if speed_wander else None)
     finally:
         ls.close()
 
 
-def _record(ls, n_steps: int, pad_ends: bool = False) -> SimRecord:
+#: Desired-speed drift (:func:`_wander`): update period [steps], time constant [s], relative
+#: standard deviation and clip.
+WANDER_EVERY = 10
+WANDER_TAU_S = 6.0
+WANDER_STD = 0.08
+WANDER_CLIP = 0.2
+
+
+def _wander(ls, state: dict[str, tuple[float, float]], vids: list[str],
+            rng: np.random.Generator) -> None:
+    """Drift each vehicle's speed factor around the one SUMO drew at departure (an
+    Ornstein-Uhlenbeck process, +-8 %, 6 s time constant): real drivers do not hold a constant
+    speed, SUMO's do (so real free-flow acceleration is rarely zero, SUMO's almost always)."""
+    a = float(np.exp(-WANDER_EVERY * STEP_S / WANDER_TAU_S))
+    noise = rng.standard_normal(len(vids)) * WANDER_STD * float(np.sqrt(1.0 - a * a))
+    for vid, n in zip(vids, noise.tolist()):
+        base, x = state.get(vid) or (ls.vehicle.getSpeedFactor(vid), 0.0)
+        x = min(max(a * x + n, -WANDER_CLIP), WANDER_CLIP)
+        state[vid] = (base, x)
+        ls.vehicle.setSpeedFactor(vid, base * (1.0 + x))
+
+
+def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = None
+            ) -> SimRecord:
     var = (ls.VAR_POSITION, ls.VAR_ANGLE, ls.VAR_SPEED)
     index: dict[str, int] = {}
     ids: list[str] = []
@@ -113,6 +137,9 @@ def _record(ls, n_steps: int, pad_ends: bool = False) -> SimRecord:
             links=[[tuple(x) for x in link] for link in ls.trafficlight.getControlledLinks(tid)]))
     tls_phase = np.zeros((n_steps, len(tls_ids)), np.int32)
     tls_remain = np.zeros((n_steps, len(tls_ids)))
+
+    wander_rng = np.random.default_rng([int(wander_seed), 17]) if wander_seed is not None else None
+    wander: dict[str, tuple[float, float]] = {}
 
     def register(aid: str, vclass: str, dims) -> None:
         index[aid] = len(ids)
@@ -144,6 +171,9 @@ def _record(ls, n_steps: int, pad_ends: bool = False) -> SimRecord:
             steps.append(np.full(len(keys), k, np.int32))
             agents.append(np.array([index[a] for a in keys], np.int32))
             vals.append(rows)
+        if wander_rng is not None and k % WANDER_EVERY == 0:
+            # Sorted ids, so the draws (and the run) are deterministic.
+            _wander(ls, wander, sorted(ls.vehicle.getIDList()), wander_rng)
         for j, tid in enumerate(tls_ids):
             tls_phase[k, j] = ls.trafficlight.getPhase(tid)
             tls_remain[k, j] = ls.trafficlight.getNextSwitch(tid) - now

@@ -1,13 +1,15 @@
 """Demand (seeded, prefix-stable, class mix) and the repairs of SUMO artefacts."""
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from copad_sim.demand import (AGENT_TYPES, NORMAL_DEMAND, destination_weights, make_departures,
-                              movement, routes_xml)
+from copad_sim.demand import (AGENT_TYPES, N_VARIANTS, NORMAL_DEMAND, REALISTIC_DEMAND,
+                              destination_weights, driver_variants, make_departures, movement,
+                              routes_xml)
 from copad_sim.junctions import JUNCTIONS
-from copad_sim.smoothing import repair_jumps, smooth_heading, smooth_person
+from copad_sim.smoothing import repair_jumps, smooth_heading, smooth_path, smooth_person
 
 
 def test_demand_is_seeded_and_prefix_stable():
@@ -76,3 +78,83 @@ def test_smoothing_of_heading_and_persons():
     assert heading[-1] == pytest.approx(np.pi / 2, abs=1e-6)
     assert speed[-5] == pytest.approx(1.3, abs=0.05)
     assert np.abs(np.diff(p, axis=0)).max() < 0.14
+
+
+def test_realistic_demand_is_prefix_stable_and_heterogeneous():
+    spec = JUNCTIONS['signal4']
+    a = make_departures(spec, 600.0, seed=5, config=REALISTIC_DEMAND)
+    assert a == make_departures(spec, 600.0, seed=5, config=REALISTIC_DEMAND)
+    assert make_departures(spec, 200.0, seed=5, config=REALISTIC_DEMAND) == [
+        d for d in a if d.depart <= 200.0]
+    motor = [d for d in a if d.kind in ('car', 'van', 'truck', 'bus')]
+    # Every departure has a driver variant; slow variants (0) are rare but present.
+    assert all(0 <= d.variant < N_VARIANTS for d in a)
+    slow = sum(d.variant == 0 for d in motor) / len(motor)
+    assert 0.0 < slow < 3 * REALISTIC_DEMAND.slow_p
+    # Kerb stops only for cars, vans and buses, at about the configured share.
+    stopping = [d for d in a if d.stop is not None]
+    assert stopping and {d.kind for d in stopping} <= {'car', 'van', 'bus'}
+    share = len(stopping) / sum(d.kind in ('car', 'van', 'bus') for d in a)
+    assert 0.3 * REALISTIC_DEMAND.kerb_stop_p < share < 2 * REALISTIC_DEMAND.kerb_stop_p
+    for d in stopping:
+        on_exit, pos, dur = d.stop
+        assert 0 < pos < spec.arm_length and dur > 0
+    # The legacy demand has neither.
+    legacy = make_departures(JUNCTIONS['4way'], 600.0, seed=5)
+    assert all(d.variant == -1 and d.stop is None for d in legacy)
+
+
+def test_platoons_modulate_the_arrivals():
+    """With the rate swinging +-60 % over 50-130 s, departures per 30 s vary more than a plain
+    Poisson stream's (whose counts have variance = mean)."""
+    spec = JUNCTIONS['signal4']
+
+    def dispersion(cfg):
+        deps = make_departures(spec, 7200.0, seed=3, config=cfg)
+        out = []
+        for arm in range(len(spec.arms)):
+            t = np.array([d.depart for d in deps
+                          if d.kind in ('car', 'van', 'truck', 'bus') and d.from_arm == arm])
+            c = np.bincount((t // 30).astype(int))
+            out.append(c.var() / c.mean())
+        return float(np.mean(out))
+
+    plain = dispersion(replace(REALISTIC_DEMAND, platoon_amplitude=0.0))
+    assert 0.8 < plain < 1.2
+    assert dispersion(REALISTIC_DEMAND) > plain + 0.2
+
+
+def test_realistic_route_file_has_driver_variants_and_stops():
+    spec = JUNCTIONS['stoptee']
+    deps = make_departures(spec, 900.0, seed=2, config=REALISTIC_DEMAND)
+    root = ET.fromstring(routes_xml(spec, deps, driver_variants(2)))
+    vtypes = {v.get('id'): v for v in root.iter('vType')}
+    assert len(vtypes) == len(AGENT_TYPES) * (1 + N_VARIANTS)
+    cars = [vtypes[f'car_{j}'] for j in range(N_VARIANTS)]
+    for attr in ('sigma', 'tau', 'accel', 'decel', 'minGap', 'impatience', 'lcSpeedGain'):
+        assert len({c.get(attr) for c in cars}) > 1, attr
+    assert {c.get('carFollowModel', 'Krauss') for c in cars} == {'IDM', 'Krauss'}
+    assert float(cars[0].get('speedFactor').split('(')[1].split(',')[0]) < 0.7   # the slow one
+    used = {e.get('type') for e in root if e.tag in ('trip', 'person')}
+    assert used <= set(vtypes)
+    stops = [(e, e.find('stop')) for e in root.iter('trip') if e.find('stop') is not None]
+    assert stops
+    for trip, stop in stops:
+        edge, lane = stop.get('lane').rsplit('_', 1)
+        assert edge in (trip.get('from'), trip.get('to'))
+        assert int(lane) == spec.first_driving_lane
+    assert driver_variants(2) == driver_variants(2) != driver_variants(3)
+
+
+def test_line_padded_smoothing_keeps_lines_and_smooths_track_ends():
+    # Straight constant-speed motion is unchanged, ends included.
+    xy = np.column_stack([np.arange(30) * 0.13, np.full(30, 2.0)])
+    assert np.allclose(smooth_path(xy, 5, pad_ends=True), xy)
+    # A sideways 5 cm flick at the last step: the shrinking window keeps it, the padded one
+    # spreads it.
+    flick = xy.copy()
+    flick[-1, 1] += 0.05
+    assert abs(smooth_path(flick, 5)[-1, 1] - 2.0) == pytest.approx(0.05)
+    assert abs(smooth_path(flick, 5, pad_ends=True)[-1, 1] - 2.0) < 0.03
+    _, _, speed = smooth_person(flick, np.zeros(30), 0.1, pad_ends=True)
+    assert np.abs(np.diff(speed)).max() < 0.15

@@ -82,3 +82,30 @@ def test_bench_reports_scenes_per_second(monkeypatch):
     # A tiny benchmark: 1 scene (the default config's warm-up is 60 s of simulation).
     r = bench.run(1)
     assert r['scenes'] == 1 and r['scenes_per_s'] > 0 and r['seconds'] > 0
+
+
+def test_profiles_pick_their_junctions_and_demand():
+    from copad_sim.demand import NORMAL_DEMAND, REALISTIC_DEMAND
+    from copad_sim.generate import GenerateConfig
+    from copad_sim.junctions import JUNCTIONS, PROFILES
+
+    legacy = GenerateConfig(profile='legacy')
+    assert legacy.junctions == ('4way', 'tee', 'skewed') and legacy.demand == NORMAL_DEMAND
+    new = GenerateConfig()
+    assert new.junctions == PROFILES['realistic'] and new.demand == REALISTIC_DEMAND
+    kinds = {JUNCTIONS[n].kind for n in new.junctions}
+    assert kinds == {'signalised', 'allway_stop', 'priority_stop', 'priority', 'roundabout'}
+    assert max(len(JUNCTIONS[n].arms) for n in new.junctions) == 5
+    assert any(a.curve_deg for n in new.junctions for a in JUNCTIONS[n].arms)
+    with pytest.raises(ValueError):
+        GenerateConfig(profile='nope')
+
+
+def test_legacy_profile_writes_the_legacy_junctions(tmp_path):
+    out = tmp_path / 'legacy'
+    assert main(['-o', str(out), '--profile', 'legacy', '--scenes-train', '1', '--scenes-val',
+                 '0', '--seed', '11', '--warmup', '40', '--windows-per-run', '2',
+                 '--quiet']) == 0
+    s = read_scene(out, 'train', '10000')
+    assert s.intersect_id == 'sim-4way#101-1_po'
+    assert (out / 'maps' / 'hdmap101.json').is_file()
