@@ -1,40 +1,136 @@
 """``copad-fuse``: offline fusion of a whole dataset split (the paper's early fusion).
 
-    copad-fuse DATASET -o OUT [--split val] [--workers N] [--config fusion.yaml]
+    copad-fuse DATASET -o OUT [--split val] [--workers N] [--config fusion.yaml] [--no-progress]
 
-Every scene of DATASET/<split> is read (copad_dataset.reader.read_scene), fused
-(:func:`copad_fusion.offline.fuse_scene`) and written to OUT in the V2X-Seq-TFD layout
-(copad_dataset.writer.write_scene): cooperative-trajectories = the fused rows; the vehicle and
-infrastructure views, traffic lights, map and (synthesized data) ground truth are copied.
+Every scene of DATASET/<split> is read (copad_dataset.reader.read_scene: the vehicle and
+infrastructure views and the map), fused (:func:`copad_fusion.offline.fuse_scene`) and its fused
+rows written to OUT as the cooperative view, in the V2X-Seq-TFD layout. The scene's other files
+(vehicle and infrastructure views, traffic lights, ground truth of synthesized data, the map) are
+copied byte for byte. Scenes are spread over ``--workers`` processes (default: every core); each
+scene's files depend on that scene only, so OUT is byte-identical for any worker count.
 """
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import sys
+import time
 from pathlib import Path
-
-from tqdm import tqdm
 
 from .config import FusionConfig
 
 _CFG: FusionConfig | None = None
 
 
-def _init(cfg_dict):
+def _init(cfg_dict, quiet: bool = True):
     global _CFG
     _CFG = FusionConfig.from_dict(cfg_dict)
+    if quiet:   # the reader logs every repair as a warning; summed up in the parent instead
+        logging.getLogger('copad_dataset').setLevel(logging.ERROR)
 
 
-def _fuse_one(job) -> tuple[str, int]:
-    root, out, split, scene_id = job
+def fuse_scene_files(root, out, split: str, scene_id: str, config: FusionConfig | None = None):
+    """Read, fuse and write one scene (see the module docstring). Returns (rows written,
+    repair counts of the reader as a dict)."""
+    from copad_dataset import layout
+    from copad_dataset.errors import RepairReport
     from copad_dataset.reader import read_scene
-    from copad_dataset.writer import write_scene
+    from copad_dataset.writer import atomic_copy, write_view
 
     from .offline import fuse_scene
-    scene = read_scene(root, split, scene_id)
-    scene.cooperative = fuse_scene(scene, _CFG)
-    write_scene(out, scene)
-    return scene_id, len(scene.cooperative)
+    rep = RepairReport()
+    scene = read_scene(root, split, scene_id, views=('vehicle', 'infrastructure'),
+                       with_lights=False, with_ground_truth=False, report=rep)
+    fused = fuse_scene(scene, config if config is not None else _CFG)
+    for name in ('vehicle', 'infrastructure'):
+        src = layout.view_csv(root, name, split, scene_id)
+        if src.is_file():
+            atomic_copy(src, layout.view_csv(out, name, split, scene_id))
+    for src, dst in ((layout.traffic_light_csv(root, split, scene_id),
+                      layout.traffic_light_csv(out, split, scene_id)),
+                     (layout.ground_truth_csv(root, split, scene_id),
+                      layout.ground_truth_csv(out, split, scene_id))):
+        if src.is_file():
+            atomic_copy(src, dst)
+    src_map = layout.map_json(root, scene.intersect_id)
+    dst_map = layout.map_json(out, scene.intersect_id)
+    if not dst_map.is_file() or dst_map.read_bytes() != src_map.read_bytes():
+        atomic_copy(src_map, dst_map)   # shared by scenes: same bytes whichever worker writes it
+    write_view(layout.view_csv(out, 'cooperative', split, scene_id), fused, cooperative=True,
+               city=scene.city, intersect_id=scene.intersect_id)
+    return len(fused), dict(rep.counts)
+
+
+def _fuse_one(job) -> tuple[str, int, dict]:
+    root, out, split, scene_id = job
+    rows, repairs = fuse_scene_files(root, out, split, scene_id)
+    return scene_id, rows, repairs
+
+
+def default_workers() -> int:
+    """Every core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(n_workers: int, cfg: FusionConfig):
+    """Worker processes. Forked where the platform can (Linux): the children inherit the
+    imported modules (numpy, pandas, scipy: ~1-3 s of imports per spawned worker); spawned
+    elsewhere."""
+    import multiprocessing as mp
+
+    from . import offline  # noqa: F401 - imported before forking, inherited by the workers
+    methods = mp.get_all_start_methods()
+    ctx = mp.get_context('fork' if 'fork' in methods else 'spawn')
+    return ctx.Pool(n_workers, initializer=_init, initargs=(cfg.to_dict(),))
+
+
+def run(dataset, output, *, split: str = 'val', workers: int | None = None,
+        config: FusionConfig | None = None, max_scenes: int | None = None,
+        progress: bool = True) -> dict:
+    """Fuse every scene of ``dataset/split`` into ``output``; returns a summary dict (scenes,
+    rows, repairs by kind, workers used, elapsed_s, scenes_per_s)."""
+    from collections import Counter
+
+    from tqdm import tqdm
+
+    from copad_dataset.layout import list_scenes
+    cfg = config or FusionConfig()
+    t0 = time.perf_counter()
+    scenes = list_scenes(dataset, split)
+    if max_scenes is not None:
+        scenes = scenes[:max_scenes]
+    jobs = [(str(dataset), str(output), split, sid) for sid in scenes]
+    n_workers = max(1, min(workers or default_workers(), len(jobs) or 1))
+    rows, repairs = 0, Counter()
+    pool = None
+    if n_workers > 1:
+        pool = _pool(n_workers, cfg)   # before the progress bar (its monitor thread) starts
+    bar = tqdm(total=len(jobs), desc='fuse', unit='scene', disable=not progress)
+    try:
+        if pool is not None:
+            chunk = max(1, min(8, len(jobs) // (n_workers * 4)))
+            with pool:
+                for _, n, rc in pool.imap_unordered(_fuse_one, jobs, chunksize=chunk):
+                    rows += n
+                    repairs.update(rc)
+                    bar.update(1)
+        else:
+            _init(cfg.to_dict(), quiet=logging.getLogger('copad_dataset').level
+                  >= logging.ERROR or not progress)
+            for job in jobs:
+                _, n, rc = _fuse_one(job)
+                rows += n
+                repairs.update(rc)
+                bar.update(1)
+    finally:
+        bar.close()
+    dt = time.perf_counter() - t0
+    return dict(scenes=len(jobs), rows=rows, repairs=dict(sorted(repairs.items())),
+                workers=n_workers, elapsed_s=dt, scenes_per_s=len(jobs) / dt if dt > 0 else 0.0)
 
 
 def fuse_main(argv=None) -> int:
@@ -42,36 +138,36 @@ def fuse_main(argv=None) -> int:
         prog='copad-fuse',
         description='Fuse vehicle-side and roadside trajectories of every scene (Hungarian '
                     'matching on the first/last history step + Kalman filter) and write the '
-                    'result in the V2X-Seq-TFD layout (cooperative-trajectories = fused rows).')
+                    'result in the V2X-Seq-TFD layout (cooperative-trajectories = fused rows; '
+                    'the other files of each scene copied).')
     p.add_argument('dataset', help='input root in the V2X-Seq-TFD layout')
     p.add_argument('-o', '--output', required=True, help='output root (created)')
     p.add_argument('--split', default='val', help='split to fuse (default: val)')
-    p.add_argument('--workers', type=int, default=1, help='processes (default: 1)')
+    p.add_argument('--workers', type=int, default=None,
+                   help=f'processes (default: every core, here {default_workers()}); the output '
+                        'is byte-identical for any number')
     p.add_argument('--config', default=None,
                    help='fusion parameters (ROS 2 params YAML, as copad_fusion/config/fusion.yaml)')
     p.add_argument('--max-scenes', type=int, default=None, help='fuse only the first N scenes')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
     a = p.parse_args(argv)
-    from copad_dataset.layout import list_scenes
+    if a.workers is not None and a.workers < 1:
+        p.error('--workers must be >= 1')
+    from copad_dataset.errors import DatasetError
     cfg = FusionConfig.from_yaml(a.config) if a.config else FusionConfig()
     if Path(a.output).resolve() == Path(a.dataset).resolve():
         p.error('the output root must differ from the input root')
-    scenes = list_scenes(a.dataset, a.split)
-    if a.max_scenes is not None:
-        scenes = scenes[:a.max_scenes]
-    jobs = [(a.dataset, a.output, a.split, sid) for sid in scenes]
-    rows = 0
-    if a.workers > 1:
-        import multiprocessing as mp
-        with mp.get_context('spawn').Pool(a.workers, initializer=_init,
-                                          initargs=(cfg.to_dict(),)) as pool:
-            for _, n in tqdm(pool.imap_unordered(_fuse_one, jobs, chunksize=8), total=len(jobs),
-                             desc='fuse', unit='scene'):
-                rows += n
-    else:
-        _init(cfg.to_dict())
-        for job in tqdm(jobs, desc='fuse', unit='scene'):
-            rows += _fuse_one(job)[1]
-    print(f'fused {len(jobs)} scenes ({rows} rows) of {a.split!r} into {a.output}')
+    try:
+        res = run(a.dataset, a.output, split=a.split, workers=a.workers, config=cfg,
+                  max_scenes=a.max_scenes, progress=not a.no_progress)
+    except DatasetError as e:
+        print(f'copad-fuse: error: {e}', file=sys.stderr)
+        return 1
+    rep = ', '.join(f'{k}={v}' for k, v in res['repairs'].items()) or 'none'
+    print(f'fused {res["scenes"]} scenes ({res["rows"]} rows) of {a.split!r} into {a.output} '
+          f'in {res["elapsed_s"]:.2f} s ({res["scenes_per_s"]:.1f} scenes/s, '
+          f'{res["workers"]} worker{"s" if res["workers"] != 1 else ""}); '
+          f'reader repairs: {rep}')
     return 0
 
 
