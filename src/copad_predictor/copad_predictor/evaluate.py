@@ -1,7 +1,8 @@
 """copad-eval: minADE / minFDE / MR of a checkpoint (and of constant velocity) on one split.
 
     copad-eval --data DIR --checkpoint CKPT [--split val] [--truth vehicle-side|ground-truth]
-               [--json OUT] [--markdown OUT] [--plot N --plot-dir D] [--max-scenes N]
+               [--json OUT] [--markdown OUT] [--plot N --plot-dir D] [--reliability-plot PNG]
+               [--max-scenes N]
                [--batch-size B] [--cache-dir D]
 
 Metrics at K = 6, best mode by final displacement, miss at 2.0 m, on the TARGET_AGENT (official)
@@ -373,6 +374,9 @@ def main(argv=None) -> int:
     ap.add_argument('--plot', type=int, default=0,
                     help='bird\'s-eye plots of the first N scenes and the reliability plot')
     ap.add_argument('--plot-dir', default='plots')
+    ap.add_argument('--reliability-plot', help='reliability plot of the mode probabilities (PNG; '
+                                               'default with --plot: PLOT_DIR/calibration/'
+                                               'reliability.png)')
     ap.add_argument('--max-scenes', type=int)
     ap.add_argument('--batch-size', type=int, default=8)
     ap.add_argument('--cache-dir', help='preprocessing cache (default $COPAD_CACHE_DIR or '
@@ -418,11 +422,13 @@ def main(argv=None) -> int:
     result = ev.result()
     result.update(checkpoint=str(args.checkpoint), split=args.split, fusion=cfg.fusion,
                   epoch=ckpt.get('epoch'))
-    if args.plot:
+    rel_png = args.reliability_plot or (
+        Path(args.plot_dir) / 'calibration' / 'reliability.png' if args.plot else None)
+    if rel_png:
         from .plotting import plot_reliability
         curves = {METHOD_LABELS[m]: result[m]['details']['all']['reliability']
                   for m in ev.methods}
-        png = plot_reliability(curves, Path(args.plot_dir) / 'reliability.png',
+        png = plot_reliability(curves, rel_png,
                                title=f'mode probabilities, all agents ({result["ground_truth"]})')
         result['reliability_plot'] = str(png)
     table = markdown_table(result, f'{Path(args.checkpoint).name} on {args.split}')
