@@ -1,7 +1,7 @@
 """copad-bag: V2X-Seq-TFD scenes -> rosbag2, replay with /clock, record. See bags/README.md.
 
     copad-bag convert DATASET_DIR -o OUT [--split val] [--scenes ID ...] [--infra-latency S]
-                      [--storage mcap|sqlite3] [--scene-gap S] [--force]
+                      [--storage mcap|sqlite3] [--scene-gap S] [--force] [--workers N]
     copad-bag play BAG... [--rate R] [--loop] [--start S] [--topics T ...] [--clock [HZ]]
     copad-bag record TOPIC... -o OUT [--duration S] [--type TOPIC=pkg/msg/Type ...]
     copad-bag info BAG
@@ -37,6 +37,16 @@ def _non_negative(text: str) -> float:
     return v
 
 
+def _workers(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1: {text!r}')
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='copad-bag', description=__doc__.split('\n\n')[0],
                                 epilog=EPILOG)
@@ -45,9 +55,13 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser('convert', help='dataset scenes -> one rosbag2', epilog=EPILOG,
                        description='Convert V2X-Seq-TFD scenes (real or synthesized) into ONE '
                                    'rosbag2 with /v2x/* topics and /clock. The bag is written '
-                                   'under a temporary name and renamed to OUT when complete.')
+                                   'under a temporary name and renamed to OUT when complete. '
+                                   "As rosbag2 names bags: OUT without a .mcap/.db3 extension is "
+                                   'the folder, holding <name>_0.mcap (-o run.mcap and -o run '
+                                   'both give run/run_0.mcap).')
     c.add_argument('dataset', metavar='DATASET_DIR', help='the V2X-Seq-TFD folder')
-    c.add_argument('-o', '--out', required=True, metavar='OUT', help='bag folder to create')
+    c.add_argument('-o', '--out', required=True, metavar='OUT',
+                   help='bag folder to create (a .mcap/.db3 extension is dropped)')
     c.add_argument('--split', default='val', help='dataset split (default: val)')
     c.add_argument('--scenes', nargs='+', metavar='ID',
                    help='scene ids, in this order (default: all scenes of the split, sorted)')
@@ -67,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument('--force', action='store_true', help='replace OUT if it is an existing bag')
     c.add_argument('--no-progress', action='store_true', help='no progress bar')
     c.add_argument('-v', '--verbose', action='store_true', help='log every dataset repair')
+    c.add_argument('--workers', type=_workers, default=None, metavar='N',
+                   help='processes reading and serializing scenes (default: every core); the '
+                        'bag is byte-identical for any number')
 
     pl = sub.add_parser('play', help='publish the messages of bags on schedule', epilog=EPILOG,
                         description='Publish the recorded serialized messages with rclpy at '
@@ -130,7 +147,7 @@ def _split_ros_args(argv):
 
 def _convert(a) -> int:
     from copad_dataset.errors import RepairReport
-    from .convert import convert_dataset
+    from .convert import convert_dataset, default_workers
     if not a.verbose:
         logging.getLogger('copad_dataset').setLevel(logging.ERROR)
     report = RepairReport()
@@ -138,7 +155,7 @@ def _convert(a) -> int:
                           infra_latency_s=a.infra_latency, storage=a.storage, force=a.force,
                           scene_gap_s=a.scene_gap, frame_id=a.frame_id,
                           progress=not a.no_progress, strict=a.strict, report=report,
-                          compress=a.compress)
+                          compress=a.compress, workers=a.workers or default_workers())
     print(f'wrote {res.out}: {len(res.scenes)} scene(s), {res.messages} messages '
           f'in {res.elapsed_s:.2f} s ({len(res.scenes) / max(res.elapsed_s, 1e-9):.1f} scenes/s)')
     for topic, n in res.counts.items():

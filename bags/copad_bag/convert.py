@@ -16,11 +16,24 @@ bag time to start ``scene_gap_s`` after the previous scene's last message, while
 (and /clock values) stay the dataset's. A scene boundary is therefore a jump of the stamps and of
 /clock (forward or backward) with a regular gap in bag time. The shifts are listed in the bag
 metadata (``custom_data['copad_bag.scenes']``, JSON; see :func:`copad_bag.reader.scenes`).
+
+Naming (rosbag2's convention): the bag is the folder OUT without a ``.mcap`` / ``.db3`` extension,
+holding ``<name>_0.mcap`` (or ``_0.db3``) and ``metadata.yaml``: ``-o run.mcap`` and ``-o run``
+both give ``run/run_0.mcap``. Bags written before (``x.mcap/x.mcap.mcap``) still read, since a
+reader follows ``metadata.yaml``.
+
+Workers: scenes are read and serialized in ``workers`` processes (each scene's messages depend on
+that scene only); the parent shifts them into bag time and writes them in scene order, so the bag
+is byte-identical for any worker count.
 """
 from __future__ import annotations
 
 import json
+import os
+import secrets
+import shutil
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,7 +49,7 @@ from copad_msgs_py.errors import MessageConversionError
 from copad_msgs_py.typestore import typestore
 
 from . import topics as T
-from .bagio import BagError, atomic_bag_writer
+from .bagio import STORAGES, BagError, _commit, check_target
 
 STEP_NS = 100_000_000
 #: Write order of messages that share one bag time.
@@ -120,14 +133,134 @@ def scene_messages(scene, *, infra_latency_ns: int = 0, frame_id: str = 'map', s
     return items, start, end
 
 
+#: Extensions of a bag's storage file; rosbag2 names the bag folder without them.
+BAG_EXTENSIONS = ('.mcap', '.db3')
+
+
+def bag_folder(out) -> Path:
+    """The bag folder for ``-o OUT``: OUT without a ``.mcap`` / ``.db3`` extension."""
+    out = Path(out)
+    if out.suffix in BAG_EXTENSIONS and out.stem:
+        return out.with_suffix('')
+    return out
+
+
+def storage_file_name(folder, storage: str) -> str:
+    """rosbag2's name of the (first) storage file in ``folder``: ``<name>_0.mcap`` / ``.db3``."""
+    return f'{Path(folder).name}_0.{"mcap" if storage == "mcap" else "db3"}'
+
+
+@contextmanager
+def _atomic_writer(out: Path, *, storage: str, force: bool, compress: bool):
+    """As :func:`copad_bag.bagio.atomic_bag_writer` (a bag appears at ``out`` only when complete;
+    nothing is left behind on failure), with rosbag2's file name ``<name>_0.mcap``: rosbags names
+    the storage file after the folder it writes, so it writes ``<name>_0/`` (file, metadata.yaml
+    and the metadata the mcap embeds all say ``<name>_0.mcap``), renamed to OUT when complete."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, Writer
+    if storage not in STORAGES:
+        raise BagError(f'unknown storage {storage!r}; known: {", ".join(STORAGES)}')
+    if compress and storage != 'mcap':
+        raise BagError('compression is supported for mcap storage only')
+    out = check_target(out, force)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_root = out.parent / f'.{out.name}.partial-{os.getpid()}-{secrets.token_hex(3)}'
+    tmp_root.mkdir()
+    done = tmp_root / Path(storage_file_name(out, storage)).stem
+    writer = Writer(done, version=9, storage_plugin=STORAGES[storage])
+    if compress:
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    try:
+        writer.open()
+        yield writer
+        writer.close()
+        _commit(done, out, force)
+    except BaseException:
+        try:
+            writer.abort()
+        finally:
+            shutil.rmtree(tmp_root, ignore_errors=True)
+        raise
+    shutil.rmtree(tmp_root, ignore_errors=True)
+
+
+def scene_payload(dataset_dir, split: str, sid: str, *, infra_latency_ns: int = 0,
+                  frame_id: str = 'map', strict: bool = False, store=None):
+    """One scene, ready to write: (meta dict, [(scene time ns, topic, CDR bytes)] in write order,
+    RepairReport). ``meta`` holds intersect_id, map_id, has_ground_truth, stamp_start_ns,
+    stamp_end_ns. Runs in the worker processes."""
+    from copad_dataset.errors import RepairReport
+    store = store or typestore()
+    rep = RepairReport()
+    scene = read_scene(dataset_dir, split, sid, views=('vehicle', 'infrastructure'),
+                       strict=strict, report=rep)
+    try:
+        items, start, end = scene_messages(scene, infra_latency_ns=infra_latency_ns,
+                                           frame_id=frame_id, store=store)
+    except (MessageConversionError, ValueError) as e:
+        raise BagError(f'scene {sid!r} of {dataset_dir} ({split}): {e}') from e
+    items.sort(key=lambda it: (it[0], _PRIORITY[it[1]]))
+    data = [(t, topic, bytes(store.serialize_cdr(msg, T.TOPIC_TYPES[topic])))
+            for t, topic, msg in items]
+    meta = dict(intersect_id=scene.intersect_id,
+                map_id=scene.hd_map.map_id if scene.hd_map is not None else '',
+                stamp_start_ns=start, stamp_end_ns=end,
+                has_ground_truth=scene.ground_truth is not None)
+    return meta, data, rep
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(kw: dict, log_level: int) -> None:
+    import logging
+    logging.getLogger('copad_dataset').setLevel(log_level)   # as in the parent (-v or not)
+    _WORKER.clear()
+    _WORKER.update(kw, store=typestore())
+
+
+def _worker_scene(sid: str):
+    kw = dict(_WORKER)
+    return scene_payload(kw.pop('dataset_dir'), kw.pop('split'), sid, **kw)
+
+
+def _payloads(dataset_dir, split, scene_ids, workers: int, **kw):
+    """Scene payloads in scene order, computed in ``workers`` processes (1: in this one)."""
+    if workers <= 1:
+        store = typestore()
+        for sid in scene_ids:
+            yield sid, scene_payload(dataset_dir, split, sid, store=store, **kw)
+        return
+    import multiprocessing as mp
+    methods = mp.get_all_start_methods()
+    ctx = mp.get_context('fork' if 'fork' in methods else 'spawn')
+    import logging
+    init = dict(kw, dataset_dir=str(dataset_dir), split=split)
+    level = logging.getLogger('copad_dataset').getEffectiveLevel()
+    with ctx.Pool(workers, initializer=_worker_init, initargs=(init, level)) as pool:
+        # imap keeps scene order; a few scenes in flight per worker bound the memory.
+        yield from zip(scene_ids, pool.imap(_worker_scene, scene_ids, chunksize=1))
+
+
+def default_workers() -> int:
+    """Every core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def convert_dataset(dataset_dir, out, *, split: str = 'val', scene_ids=None,
                     infra_latency_s: float = 0.0, storage: str = 'mcap', force: bool = False,
                     scene_gap_s: float = 0.5, frame_id: str = 'map', progress: bool = True,
-                    strict: bool = False, report=None, compress: bool = False) -> ConvertResult:
-    """Convert scenes of ``dataset_dir`` (the V2X-Seq-TFD folder) into one bag at ``out``.
+                    strict: bool = False, report=None, compress: bool = False,
+                    workers: int = 1) -> ConvertResult:
+    """Convert scenes of ``dataset_dir`` (the V2X-Seq-TFD folder) into one bag at
+    :func:`bag_folder` (``out`` without a ``.mcap`` / ``.db3`` extension).
 
     ``scene_ids``: the scenes in this order (default: every scene of the split, sorted).
     ``report``: a :class:`copad_dataset.RepairReport` collecting the reader's repairs.
+    ``workers``: processes reading and serializing scenes (0 or None: every core); the bag is
+    byte-identical for any number.
     Raises :class:`BagError` (OUT exists, no scenes, bad options) or the dataset's
     :class:`~copad_dataset.errors.DatasetError` naming the bad file; nothing is left at ``out``
     then.
@@ -157,34 +290,36 @@ def convert_dataset(dataset_dir, out, *, split: str = 'val', scene_ids=None,
     store = typestore()
     counts = {topic: 0 for topic in T.TOPIC_TYPES}
     scenes_meta: list[dict] = []
+    workers = max(1, min(workers or default_workers(), len(scene_ids)))
+    out = bag_folder(out)
 
-    with atomic_bag_writer(out, storage=storage, force=force, compress=compress) as writer:
+    with _atomic_writer(out, storage=storage, force=force, compress=compress) as writer:
         conns = {topic: writer.add_connection(topic, msgtype, typestore=store,
                                               offered_qos_profiles=[T.TOPIC_QOS[topic]])
                  for topic, msgtype in T.TOPIC_TYPES.items()}
         next_start = None
-        bar = tqdm(scene_ids, desc='convert', unit='scene', disable=not progress)
-        for sid in bar:
-            scene = read_scene(dataset_dir, split, sid, views=('vehicle', 'infrastructure'),
-                               strict=strict, report=report)
-            try:
-                items, start, end = scene_messages(scene, infra_latency_ns=latency_ns,
-                                                   frame_id=frame_id, store=store)
-            except (MessageConversionError, ValueError) as e:
-                raise BagError(f'scene {sid!r} of {dataset_dir} ({split}): {e}') from e
-            offset = 0 if next_start is None else next_start - start
-            items.sort(key=lambda it: (it[0], _PRIORITY[it[1]]))
-            for stamp_time, topic, msg in items:
-                writer.write(conns[topic], stamp_time + offset,
-                             store.serialize_cdr(msg, T.TOPIC_TYPES[topic]))
-                counts[topic] += 1
-            scenes_meta.append(dict(
-                scene_id=sid, split=split, intersect_id=scene.intersect_id,
-                map_id=scene.hd_map.map_id if scene.hd_map is not None else '',
-                stamp_start_ns=start, stamp_end_ns=end, bag_start_ns=start + offset,
-                bag_end_ns=end + offset, bag_minus_stamp_ns=offset,
-                has_ground_truth=scene.ground_truth is not None))
-            next_start = end + offset + gap_ns
+        bar = tqdm(total=len(scene_ids), desc='convert', unit='scene', disable=not progress)
+        payloads = _payloads(dataset_dir, split, scene_ids, workers,
+                             infra_latency_ns=latency_ns, frame_id=frame_id, strict=strict)
+        try:
+            for sid, (meta, data, rep) in payloads:
+                if report is not None:
+                    report.merge(rep)
+                start, end = meta['stamp_start_ns'], meta['stamp_end_ns']
+                offset = 0 if next_start is None else next_start - start
+                for stamp_time, topic, raw in data:
+                    writer.write(conns[topic], stamp_time + offset, raw)
+                    counts[topic] += 1
+                scenes_meta.append(dict(
+                    scene_id=sid, split=split, intersect_id=meta['intersect_id'],
+                    map_id=meta['map_id'], stamp_start_ns=start, stamp_end_ns=end,
+                    bag_start_ns=start + offset, bag_end_ns=end + offset,
+                    bag_minus_stamp_ns=offset, has_ground_truth=meta['has_ground_truth']))
+                next_start = end + offset + gap_ns
+                bar.update(1)
+        finally:
+            bar.close()
+            payloads.close()
         writer.set_custom_data('copad_bag.scenes', json.dumps(scenes_meta))
         writer.set_custom_data('copad_bag.infra_latency_ns', str(latency_ns))
         writer.set_custom_data('copad_bag.source', f'{dataset_dir.name}/{split}')
@@ -194,4 +329,5 @@ def convert_dataset(dataset_dir, out, *, split: str = 'val', scene_ids=None,
     return ConvertResult(Path(out), scenes_meta, counts, time.perf_counter() - t0)
 
 
-__all__ = ['ConvertResult', 'convert_dataset', 'scene_messages', 'BagError', 'DatasetError']
+__all__ = ['ConvertResult', 'convert_dataset', 'scene_messages', 'scene_payload', 'bag_folder',
+           'storage_file_name', 'BagError', 'DatasetError']

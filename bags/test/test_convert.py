@@ -161,7 +161,7 @@ def test_map_lights_and_empty_frames(tiny_dataset, tiny_bag):
 def test_sqlite3_storage_has_the_same_messages(tiny_dataset, tiny_bag, tmp_path):
     out = tmp_path / 'lite'
     convert_dataset(tiny_dataset, out, infra_latency_s=0.3, storage='sqlite3', progress=False)
-    assert (out / 'lite.db3').is_file()
+    assert (out / 'lite_0.db3').is_file()
     with Bag(out) as a, Bag(tiny_bag) as b:
         ra = [(r.topic, r.bag_ns, r.data) for r in a.raw()]
         rb = [(r.topic, r.bag_ns, r.data) for r in b.raw()]
@@ -173,10 +173,12 @@ FIXTURE = Path(__file__).resolve().parents[2] / 'src/copad_dataset/test/fixtures
 
 
 def test_cli_converts_the_real_format_fixture_and_refuses_to_overwrite(tmp_path, cli):
-    out = tmp_path / 'fx.mcap'
-    r = cli('convert', FIXTURE, '-o', out, '--no-progress')
+    r = cli('convert', FIXTURE, '-o', tmp_path / 'fx.mcap', '--no-progress')
     assert r.returncode == 0, r.stderr
-    assert 'wrote' in r.stdout and '2 scene(s)' in r.stdout
+    out = tmp_path / 'fx'                 # rosbag2's convention: the folder has no extension
+    assert f'wrote {out}:' in r.stdout and '2 scene(s)' in r.stdout
+    assert sorted(p.name for p in out.iterdir()) == ['fx_0.mcap', 'metadata.yaml']
+    assert not (tmp_path / 'fx.mcap').exists()
     with Bag(out) as bag:
         assert bag.topics[T.GROUND_TRUTH_TRACKS].count == 100      # only 10001 has truth
         assert bag.topics[T.MAP].count == 2
@@ -268,3 +270,84 @@ def test_bad_options_raise_bag_errors(tiny_dataset, tmp_path):
     with pytest.raises(BagError, match='scene-gap'):
         convert_dataset(tiny_dataset, tmp_path / 'a', scene_gap_s=-1, progress=False)
     assert not (tmp_path / 'a').exists()
+
+
+def _bag_bytes(folder):
+    """The bag's files, the folder's own name replaced by NAME (in file names and metadata)."""
+    name = Path(folder).name
+    return {p.name.replace(name + '_0.', 'NAME_0.'):
+            p.read_bytes().replace(name.encode() + b'_0.', b'NAME_0.')
+            for p in sorted(Path(folder).iterdir())}
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_bag_identical_for_any_worker_count(tmp_path, storage):
+    outs = {}
+    for w in (1, 2, 3):
+        res = convert_dataset(FIXTURE, tmp_path / f'w{w}', infra_latency_s=0.1, progress=False,
+                              storage=storage, workers=w)
+        assert [s['scene_id'] for s in res.scenes] == ['10001', '10002']
+        outs[w] = _bag_bytes(tmp_path / f'w{w}')
+    assert outs[1] and outs[1] == outs[2] == outs[3]
+
+
+def test_cli_workers_option_gives_the_same_bag(tmp_path, cli):
+    r1 = cli('convert', FIXTURE, '-o', tmp_path / 'a', '--no-progress', '--workers', '1')
+    r2 = cli('convert', FIXTURE, '-o', tmp_path / 'b', '--no-progress', '--workers', '2')
+    assert r1.returncode == 0 and r2.returncode == 0, r1.stderr + r2.stderr
+    a, b = _bag_bytes(tmp_path / 'a'), _bag_bytes(tmp_path / 'b')
+    assert list(a) == ['NAME_0.mcap', 'metadata.yaml'] and a == b
+    r = cli('convert', FIXTURE, '-o', tmp_path / 'c', '--workers', '0')
+    assert r.returncode == 2 and 'must be >= 1' in r.stderr
+
+
+def test_rosbag2_naming_and_metadata(tmp_path):
+    import yaml
+    for name, storage, folder, file in (('run.mcap', 'mcap', 'run', 'run_0.mcap'),
+                                        ('run2', 'mcap', 'run2', 'run2_0.mcap'),
+                                        ('lite.db3', 'sqlite3', 'lite', 'lite_0.db3')):
+        res = convert_dataset(FIXTURE, tmp_path / name, progress=False, storage=storage)
+        assert res.out == tmp_path / folder
+        assert sorted(p.name for p in res.out.iterdir()) == sorted([file, 'metadata.yaml'])
+        info = yaml.safe_load((res.out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        assert info['relative_file_paths'] == [file]
+        assert [f['path'] for f in info['files']] == [file]
+        with Bag(res.out) as bag, Bag(res.out / file) as single:
+            assert bag.message_count == single.message_count > 0
+            assert [s['scene_id'] for s in bag.scenes()] == ['10001', '10002']
+    assert _leftovers(tmp_path) == []
+
+
+def test_old_bags_still_read(tmp_path):
+    """Bags written before the rename (x.mcap/x.mcap.mcap), the committed sample among them."""
+    sample = Path(__file__).resolve().parents[1] / 'sample' / 'sample.mcap'
+    assert (sample / 'sample.mcap.mcap').is_file()
+    with Bag(sample) as bag:
+        assert bag.message_count > 0 and bag.scenes()
+    # an old-style bag made here: same bytes as a new one, old names
+    new = convert_dataset(FIXTURE, tmp_path / 'new', progress=False).out
+    old = tmp_path / 'old.mcap'
+    old.mkdir()
+    (old / 'old.mcap.mcap').write_bytes((new / 'new_0.mcap').read_bytes())
+    (old / 'metadata.yaml').write_text((new / 'metadata.yaml').read_text()
+                                       .replace('new_0.mcap', 'old.mcap.mcap'))
+    with Bag(old) as a, Bag(new) as b:
+        assert [(r.topic, r.bag_ns, r.data) for r in a.raw()] == \
+            [(r.topic, r.bag_ns, r.data) for r in b.raw()]
+
+
+def test_failed_scene_in_a_worker_leaves_no_bag(tmp_path):
+    import shutil
+    from copad_dataset.layout import view_csv
+    root = tmp_path / 'ds'
+    shutil.copytree(FIXTURE, root)
+    bad = view_csv(root, 'infrastructure', 'val', '10002')
+    lines = bad.read_text().splitlines()
+    cells = lines[2].split(',')
+    cells[3] = 'SPACESHIP'                       # the type column
+    lines[2] = ','.join(cells)
+    bad.write_text('\n'.join(lines) + '\n')
+    with pytest.raises(DatasetError) as e:
+        convert_dataset(root, tmp_path / 'out', progress=False, workers=2)
+    assert e.value.path == str(bad) and e.value.line == 3 and e.value.column == 'type'
+    assert not (tmp_path / 'out').exists() and _leftovers(tmp_path) == []
