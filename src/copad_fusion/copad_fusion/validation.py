@@ -211,11 +211,11 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
         good &= known
         if good.any():                   # positive semi-definite (the bounds above are not enough)
             g = np.flatnonzero(good)
-            cs = 0.5 * (c[g] + ct[g])
+            cs = 0.5 * c[g] + 0.5 * ct[g]
             ev = np.linalg.eigvalsh(cs)
             good[g] = ev[:, 0] >= -1e-9 * (1.0 + ev[:, -1])
         good |= ~known
-        b.covariance = np.where(good[:, None, None], 0.5 * (c + ct), 0.0)
+        b.covariance = np.where(good[:, None, None], 0.5 * c + 0.5 * ct, 0.0)
         count('bad_covariance', ~good)
     if bad_v is not None:           # velocity unknown: keep position noise, huge velocity variance
         count('nonfinite_velocity', bad_v & ~fin)

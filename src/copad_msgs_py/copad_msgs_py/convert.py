@@ -10,6 +10,13 @@ length and enum values outside the named constants raise :class:`MessageConversi
 the field (``tracks[3].position.x``). With ``strict=False`` these are passed through unchanged
 (NaN stays NaN, unknown codes stay as they are) so that a node can repair or drop each track and
 report why; the nodes use that mode and :mod:`copad_fusion.validation`.
+
+Bounds (both modes, ``limits``: :class:`copad_msgs_py.cdr_read.Limits`): the number of tracks,
+agents, modes, points, lanes, lane points, lane references and lights, and the length of every
+string, are checked *before* the message's elements are read or copied; a message beyond them
+raises :class:`MessageConversionError` naming the field and the cap. Strings are copied once per
+lane or light (never per point). For untrusted bytes use :mod:`copad_msgs_py.cdr_read`, which
+checks the claimed lengths before rclpy allocates anything.
 """
 from __future__ import annotations
 
@@ -17,9 +24,27 @@ import numpy as np
 
 from copad_msgs_py import codes
 from copad_msgs_py.arrays import PredictionArrays, TrackArrays
+from copad_msgs_py.cdr_read import Limits
 from copad_msgs_py.errors import MessageConversionError
 
 NS = 1_000_000_000
+DEFAULT_LIMITS = Limits()
+#: Most modes / points per mode of one predicted agent (the model gives 6 x 50).
+MAX_MODES, MAX_POINTS = 64, 1000
+
+
+def _count(n: int, cap: int, field: str) -> int:
+    if n > cap:
+        raise MessageConversionError(field, f'{n} elements, at most {cap} allowed')
+    return n
+
+
+def _text(value, cap: int, field: str) -> str:
+    """A string field, its length checked before it is copied."""
+    if len(value) > cap:
+        raise MessageConversionError(field, f'string of {len(value)} characters, at most {cap} '
+                                            'allowed')
+    return str(value)
 
 
 # ----------------------------------------------------------------------------- factories
@@ -106,11 +131,14 @@ def _check_enum(values: np.ndarray, limit: int, field: str, what: tuple[str, ...
 
 
 # ----------------------------------------------------------------------------- tracks
-def track_array_to_arrays(msg, *, strict: bool = True) -> TrackArrays:
-    """TrackArray (rclpy or rosbags) -> :class:`TrackArrays`. See the module doc for ``strict``."""
+def track_array_to_arrays(msg, *, strict: bool = True, limits: Limits | None = None) -> TrackArrays:
+    """TrackArray (rclpy or rosbags) -> :class:`TrackArrays`. See the module doc for ``strict``
+    and ``limits``."""
+    lim = limits or DEFAULT_LIMITS
     tracks = msg.tracks
-    m = len(tracks)
-    out = TrackArrays.empty(m, stamp_ns=stamp_ns(msg.header), frame_id=str(msg.header.frame_id))
+    m = _count(len(tracks), lim.max_tracks, 'tracks')
+    out = TrackArrays.empty(m, stamp_ns=stamp_ns(msg.header),
+                            frame_id=_text(msg.header.frame_id, lim.max_string, 'header.frame_id'))
     if m == 0:
         return out
     # One pass over the tracks collecting plain tuples, then one numpy conversion per field.
@@ -201,12 +229,17 @@ def arrays_to_prediction_array(p: PredictionArrays, factory: MessageFactory | No
                                   agents=agents)
 
 
-def prediction_array_to_arrays(msg) -> PredictionArrays:
-    """PredictionArray -> :class:`PredictionArrays`; every agent must have the same K and T."""
+def prediction_array_to_arrays(msg, *, limits: Limits | None = None) -> PredictionArrays:
+    """PredictionArray -> :class:`PredictionArrays`; every agent must have the same K and T
+    (at most ``limits.max_tracks`` agents, :data:`MAX_MODES` modes, :data:`MAX_POINTS` points)."""
+    lim = limits or DEFAULT_LIMITS
     agents = msg.agents
-    n = len(agents)
-    k = len(agents[0].modes) if n else 0
-    t = len(agents[0].modes[0].positions) if n and k else 0
+    n = _count(len(agents), lim.max_tracks, 'agents')
+    k = _count(len(agents[0].modes), MAX_MODES, 'agents[0].modes') if n else 0
+    t = _count(len(agents[0].modes[0].positions), MAX_POINTS,
+               'agents[0].modes[0].positions') if n and k else 0
+    model = _text(msg.model, lim.max_string, 'model')
+    frame_id = _text(msg.header.frame_id, lim.max_string, 'header.frame_id')
     for i, ag in enumerate(agents):
         if len(ag.modes) != k:
             raise MessageConversionError(f'agents[{i}].modes', f'{len(ag.modes)} modes, expected {k}')
@@ -224,8 +257,8 @@ def prediction_array_to_arrays(msg) -> PredictionArrays:
     scales = np.array([[[(q.x, q.y) for q in mode.scales] for mode in ag.modes] for ag in agents],
                       dtype=np.float64).reshape(n, k, t, 2) if has_scales else None
     return PredictionArrays(
-        stamp_ns=stamp_ns(msg.header), frame_id=str(msg.header.frame_id),
-        time_step_ns=int(msg.time_step.sec) * NS + int(msg.time_step.nanosec), model=str(msg.model),
+        stamp_ns=stamp_ns(msg.header), frame_id=frame_id,
+        time_step_ns=int(msg.time_step.sec) * NS + int(msg.time_step.nanosec), model=model,
         track_id=np.array([a.track_id for a in agents], dtype=np.uint64),
         type=np.array([a.type for a in agents], dtype=np.uint8),
         sub_type=np.array([a.sub_type for a in agents], dtype=np.uint8),
@@ -259,17 +292,49 @@ def lanes_to_lane_map(lanes, map_id: str, stamp_ns_: int = 0, frame_id: str = 'm
     return f.c['LaneMap'](header=f.header(stamp_ns_, frame_id), map_id=map_id, lanes=msgs)
 
 
-def lane_map_to_lanes(msg) -> list:
-    """LaneMap -> list of copad_dataset.scene.LaneSegmentData."""
+def lane_map_to_lanes(msg, *, strict: bool = True, limits: Limits | None = None,
+                      report: dict | None = None) -> list:
+    """LaneMap -> list of copad_dataset.scene.LaneSegmentData.
+
+    Every length is checked before the lane's fields are copied (``limits``). The lane count and
+    the total of points always raise beyond their caps. A problem of one lane (unknown turn code,
+    a non-finite point, too many points or references, a string too long) raises with
+    ``strict=True``; with ``strict=False`` that lane is left out and counted in ``report``
+    (``{reason: count}``, reasons ``bad_turn_direction``, ``nonfinite_point``, ``too_many_points``,
+    ``too_many_refs``, ``string_too_long``)."""
     from copad_dataset.scene import LaneSegmentData
+    lim = limits or DEFAULT_LIMITS
+    lanes = msg.lanes
+    _count(len(lanes), lim.max_lanes, 'lanes')
+    total = sum(len(lane.centerline) for lane in lanes)
+    _count(total, lim.max_points, 'lanes[].centerline (all lanes)')
     out = []
-    for i, lane in enumerate(msg.lanes):
-        if lane.turn_direction >= len(codes.TURN_DIRECTIONS):
-            raise MessageConversionError(f'lanes[{i}].turn_direction',
-                                         f'unknown value {lane.turn_direction}')
-        pts = np.array([(p.x, p.y) for p in lane.centerline], dtype=np.float64).reshape(-1, 2)
-        if not np.isfinite(pts).all():
-            raise MessageConversionError(f'lanes[{i}].centerline', 'not finite')
+    for i, lane in enumerate(lanes):
+        try:
+            if lane.turn_direction >= len(codes.TURN_DIRECTIONS):
+                raise MessageConversionError(f'lanes[{i}].turn_direction',
+                                             f'unknown value {lane.turn_direction}')
+            _count(len(lane.centerline), lim.max_lane_points, f'lanes[{i}].centerline')
+            for name in ('predecessors', 'successors'):
+                refs = getattr(lane, name)
+                _count(len(refs), lim.max_lane_refs, f'lanes[{i}].{name}')
+                for j, x in enumerate(refs):
+                    _text(x, lim.max_string, f'lanes[{i}].{name}[{j}]')
+            for name in ('id', 'lane_type', 'left_neighbor_id', 'right_neighbor_id'):
+                _text(getattr(lane, name), lim.max_string, f'lanes[{i}].{name}')
+            pts = np.array([(p.x, p.y) for p in lane.centerline], dtype=np.float64).reshape(-1, 2)
+            if not np.isfinite(pts).all():
+                raise MessageConversionError(f'lanes[{i}].centerline', 'not finite')
+        except MessageConversionError as exc:
+            if strict:
+                raise
+            if report is not None:
+                key = ('bad_turn_direction' if 'turn_direction' in exc.field
+                       else 'nonfinite_point' if 'finite' in exc.reason
+                       else 'string_too_long' if 'string' in exc.reason
+                       else 'too_many_points' if 'centerline' in exc.field else 'too_many_refs')
+                report[key] = report.get(key, 0) + 1
+            continue
         out.append(LaneSegmentData(
             lane_id=str(lane.id), centerline=pts, is_intersection=bool(lane.is_intersection),
             turn_direction=codes.TURN_DIRECTIONS[lane.turn_direction],
@@ -297,10 +362,16 @@ def lights_to_msg(stamp_ns_: int, position, direction, lane_id, color, remain,
     return f.c['TrafficLightArray'](header=f.header(stamp_ns_, frame_id), lights=lights)
 
 
-def lights_msg_to_arrays(msg) -> dict:
+def lights_msg_to_arrays(msg, *, limits: Limits | None = None) -> dict:
     """TrafficLightArray -> dict of arrays: position (R,2), direction, lane_id, color (R,3) str,
-    remaining (R,3)."""
+    remaining (R,3). At most ``limits.max_tracks`` lights, lane ids of ``limits.max_string``."""
+    lim = limits or DEFAULT_LIMITS
     lights = msg.lights
+    _count(len(lights), lim.max_tracks, 'lights')
+    for i, light in enumerate(lights):
+        _text(light.lane_id, lim.max_string, f'lights[{i}].lane_id')
+        if len(light.colors) != 3 or len(light.remaining) != 3:
+            raise MessageConversionError(f'lights[{i}].colors', 'expected 3 colours and 3 times')
     colors = np.array([list(l.colors) for l in lights], dtype=np.int64).reshape(-1, 3)
     if (colors >= len(codes.COLORS)).any():
         row = int(np.argwhere(colors >= len(codes.COLORS))[0, 0])
