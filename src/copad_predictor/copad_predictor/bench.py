@@ -301,16 +301,18 @@ class _LiveArm:
         return time.perf_counter() - t, time.process_time() - c, snap, reason
 
 
-def time_preprocess(cfg: CoPADConfig, snap, hd_map, lights) -> float:
+def time_preprocess(cfg: CoPADConfig, snap, hd_map, lights, cpu: bool = False):
     """Seconds of the node's preprocessing of one snapshot: the call ``Forecaster`` makes
-    (history snapshot -> model inputs, ``build_inputs_from_histories``, lanes from the HDMap)."""
+    (history snapshot -> model inputs, ``build_inputs_from_histories``, lanes from the HDMap).
+    With ``cpu``: (wall s, process CPU s)."""
     from .data.features import build_inputs_from_histories
     ids = [str(i) for i in snap.track_id.tolist()]
     origin = snap.position[:, -1][snap.valid[:, -1]].mean(axis=0)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     build_inputs_from_histories(ids, snap.type.astype(np.int64), snap.position, snap.valid,
                                 snap.heading, hd_map, lights, origin, cfg)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    return (wall, time.process_time() - c) if cpu else wall
 
 
 def time_model_work(forecasters, agents: int = 64, frames: int = 30, warmup: int = 5,
@@ -335,7 +337,7 @@ def time_model_work(forecasters, agents: int = 64, frames: int = 30, warmup: int
         arm.feed(49)
     wall = {n: [] for n in names}
     cpu = {n: [] for n in names}
-    pre, reasons = [], set()
+    pre, pre_cpu, reasons = [], [], set()
     cfg0 = forecasters[names[0]].cfg
     gc.collect()
     for i in range(warmup + frames):
@@ -349,9 +351,10 @@ def time_model_work(forecasters, agents: int = 64, frames: int = 30, warmup: int
                 wall[n].append(w)
                 cpu[n].append(c)
         if preprocess:
-            p = time_preprocess(cfg0, snap, hd_map, lights)
+            p, pc = time_preprocess(cfg0, snap, hd_map, lights, cpu=True)
             if i >= warmup:
                 pre.append(p)
+                pre_cpu.append(pc)
     if reasons:
         raise RuntimeError('the model fell back to constant velocity: ' + '; '.join(sorted(reasons)))
     ok, note = cpu_time_means_work()
@@ -367,6 +370,7 @@ def time_model_work(forecasters, agents: int = 64, frames: int = 30, warmup: int
         res['arms'][n] = r
     if preprocess:
         res['preprocess'] = _stats_ms(pre)
+        res['preprocess']['cpu_p50_ms'] = _stats_ms(pre_cpu)['p50_ms'] if ok else None
         res['preprocess']['what'] = ('build_inputs_from_histories(snapshot, HDMap, lights): the '
                                      "Forecaster's own preprocessing call")
     base = res['arms'][names[0]]['p50_ms']
@@ -574,14 +578,19 @@ def bench_preprocess(cfg: CoPADConfig | None = None, scenes: int = 5, agents: in
     for n in live_agents:
         stream, hd_map, lights = live_stream(n, 50 + live_frames)
         hist = AgentHistory(max_agents=max(256, n))
-        ts = []
+        ts, cs = [], []
         for k, a in enumerate(stream):
             hist.add_frame(a.stamp_ns, a.id, a.position, a.heading, a.velocity, a.type,
                            a.sub_type)
             if k >= 50:
-                ts.append(time_preprocess(cfg, hist.snapshot().with_min_history(2), hd_map,
-                                          lights))
+                w, c = time_preprocess(cfg, hist.snapshot().with_min_history(2), hd_map,
+                                       lights, cpu=True)
+                ts.append(w)
+                cs.append(c)
         r = _stats_ms(ts)
+        ok, note = cpu_time_means_work()
+        r['cpu_p50_ms'] = _stats_ms(cs)['p50_ms'] if ok else None
+        r['cpu_time_note'] = note
         r['lane_vectors'] = lane_vector_count(cfg, hist.snapshot().with_min_history(2), hd_map,
                                               lights)
         out['live'][str(n)] = r
