@@ -170,13 +170,14 @@ def _stream(rng: np.random.Generator, rate_per_h: float, horizon_s: float, from_
             if kind in ('car', 'van', 'bus') and stop_u < config.kerb_stop_p:
                 exit_edge = kind == 'bus' or where_u < 0.5
                 # 15-90 m from the junction, so the stop is in the scenes.
-                pos = 15.0 + 65.0 * spos_u if exit_edge else arm_len - 35.0 - 55.0 * spos_u
+                pos = 15.0 + 65.0 * spos_u if exit_edge else \
+                    max(10.0, arm_len - 35.0 - 55.0 * spos_u)
                 dur = (12.0 + 25.0 * dur_u) if kind == 'bus' else (4.0 + 40.0 * dur_u ** 2)
                 stop = (bool(exit_edge), round(pos, 1), round(dur, 1))
         # Pedestrians: start 30-100 m from the outer end of the approach's sidewalk (which is
         # shortened by the junction) and stop 5-80 m after the junction, so they cross while the
         # scenes look at the junction.
-        depart_pos = arm_len - 30.0 - 70.0 * pos_a
+        depart_pos = max(3.0, arm_len - 30.0 - 70.0 * pos_a)
         arrival_pos = 5.0 + 75.0 * pos_b
         out.append(Departure(round(t, 1), kind, from_arm, to_arm, depart_pos, arrival_pos,
                              variant, stop))
@@ -216,6 +217,9 @@ def destination_weights(spec: JunctionSpec, from_arm: int, stream: str,
             w = TURN_WEIGHTS if turn_weights is None else dict(zip(('straight', 'left', 'right'),
                                                                     turn_weights))
             p[j] *= 0.0 if banned else w[m]
+    elif spec.arms[from_arm].midblock_m > 0:
+        # More people cross their own road where it has a mid-block crossing (they take it).
+        p[from_arm] *= 3.0
     return p / p.sum()
 
 
@@ -228,9 +232,9 @@ def make_departures(spec: JunctionSpec, horizon_s: float, seed: int,
         # Run-level draws come from a generator of their own, so the streams stay as they are.
         run_rng = np.random.default_rng([int(seed), 1000])
         scale = spec.demand_scale * run_rng.uniform(*config.run_factor)
-    # A roundabout's arms end at its ring, and the junction itself shortens every arm a little.
-    arm_len = spec.arm_length - spec.roundabout_radius
-    for i, _arm in enumerate(spec.arms):
+    for i, arm in enumerate(spec.arms):
+        # A roundabout's arms end at its ring; a mid-block crossing splits the arm's edges.
+        arm_len = spec.arm_length - spec.roundabout_radius - arm.midblock_m
         for s, (stream, rate) in enumerate((('vehicle', config.vehicles_per_h),
                                             ('bicycle', config.bicycles_per_h),
                                             ('pedestrian', config.pedestrians_per_h))):
@@ -266,10 +270,10 @@ def driver_variants(seed: int) -> dict[str, list[dict[str, str]]]:
     for kind, t in AGENT_TYPES.items():
         rows = []
         for j in range(N_VARIANTS):
-            u = rng.random(12)  # always 12 draws, so classes and variants stay independent
+            u = rng.random(13)  # always 13 draws, so classes and variants stay independent
             if t.vclass == 'pedestrian':
-                rows.append({'maxSpeed': f'{1.0 + 0.7 * u[0]:.2f}',
-                             'speedFactor': f'normc(1,{0.05 + 0.1 * u[1]:.2f},0.6,1.4)'})
+                rows.append({'maxSpeed': f'{1.0 + 0.5 * u[0]:.2f}',
+                             'speedFactor': f'normc(1,{0.05 + 0.1 * u[1]:.2f},0.7,1.25)'})
                 continue
             if t.vclass == 'bicycle':
                 rows.append({'maxSpeed': f'{3.5 + 2.3 * u[0]:.2f}',
@@ -288,7 +292,9 @@ def driver_variants(seed: int) -> dict[str, list[dict[str, str]]]:
                    'minGap': f'{1.2 + 2.3 * u[6]:.2f}', 'impatience': f'{0.7 * u[7]:.2f}',
                    'lcSpeedGain': f'{0.5 + 2.5 * u[8]:.2f}',
                    'lcCooperative': f'{0.3 + 0.7 * u[9]:.2f}',
-                   'lcAssertive': f'{1.0 + 1.5 * u[10]:.2f}'}
+                   'lcAssertive': f'{1.0 + 1.5 * u[10]:.2f}',
+                   # Accepted time gap when entering from a minor road (SUMO default 1 s).
+                   'jmTimegapMinor': f'{0.5 + 1.0 * u[12]:.2f}'}
             # Half of the drivers follow the IDM: smooth braking towards a queue or stop line and
             # smooth starts, where Krauss brakes and accelerates at constant rates.
             if u[11] < 0.5:

@@ -56,6 +56,15 @@ class Arm:
     curve_deg: float = 0.0
     #: The node the arm joins: the centre 'C', or a node of a roundabout's ring.
     hub: str = 'C'
+    #: > 0 (straight arms only): an unmarked mid-block pedestrian crossing this far from the
+    #: hub [m], where pedestrians cross when there is a gap in the traffic. It splits the arm's
+    #: edges at a node ``mid_node``; ``in_edge`` / ``out_edge`` stay the outer parts, and the
+    #: crossing is not a CROSSWALK in the map (people crossing away from crosswalks).
+    midblock_m: float = 0.0
+
+    @property
+    def mid_node(self) -> str:
+        return f'M{self.name}'
 
     @property
     def in_edge(self) -> str:
@@ -85,6 +94,9 @@ class JunctionSpec:
     demand_scale: float = 1.0                 # multiplies every stream's rate (capacity)
     #: Centre to outer end of every arm [m]; longer than the roadside range (100 m).
     arm_length: float = ARM_LENGTH_M
+    #: > 0: netconvert's turn speed limit, as a lateral acceleration [m/s^2] (0: its default,
+    #: 5.5, which drivers with a speed factor above 1 exceed in tight turns).
+    turn_lat_accel: float = 0.0
 
     @property
     def kind(self) -> str:
@@ -135,7 +147,7 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
     'signal4': JunctionSpec(
         name='signal4', map_number=104, offset=(419320.0, 4731240.0), ground_z=18.1,
         control='traffic_light_right_on_red', speed=13.89,
-        arms=(Arm('E', 0.0, 2, 2, 1.0), Arm('N', 90.0, 2, 2, 0.7),
+        arms=(Arm('E', 0.0, 2, 2, 1.0, midblock_m=55.0), Arm('N', 90.0, 2, 2, 0.7),
               Arm('W', 180.0, 2, 2, 1.0), Arm('S', 270.0, 2, 2, 0.7))),
     # A narrow residential all-way stop: one 3.2 m lane each way, no bike lanes, 30 km/h,
     # slightly skewed with one curved approach.
@@ -147,7 +159,7 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
     # A tee whose minor road (curved) has a stop sign; the main road has 2 lanes each way.
     'stoptee': JunctionSpec(
         name='stoptee', map_number=106, offset=(420280.0, 4729910.0), ground_z=18.9,
-        control='priority_stop', speed=11.11, demand_scale=0.8,
+        control='priority_stop', speed=11.11, demand_scale=0.55,
         arms=(Arm('E', 0.0, 2, 2, 1.2), Arm('W', 180.0, 2, 2, 1.2),
               Arm('S', 260.0, 1, 1, 0.6, curve_deg=-30.0))),
     # A five-leg signalised junction (netconvert's default programme for five approaches).
@@ -170,19 +182,21 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
         name='widesignal', map_number=109, offset=(417980.0, 4731770.0), ground_z=17.2,
         control='traffic_light_right_on_red', speed=13.89, lane_width=3.5,
         arms=(Arm('E', 0.0, 3, 3, 1.3), Arm('N', 75.0, 2, 1, 0.5),
-              Arm('W', 180.0, 3, 3, 1.3), Arm('S', 255.0, 2, 1, 0.5, curve_deg=-15.0))),
+              Arm('W', 180.0, 3, 3, 1.3, midblock_m=60.0),
+              Arm('S', 255.0, 2, 1, 0.5, curve_deg=-15.0))),
     # An unsignalised priority junction: the minor roads (narrow, curved) yield without a stop.
     'yield4': JunctionSpec(
         name='yield4', map_number=110, offset=(420870.0, 4732380.0), ground_z=19.0,
         control='priority', speed=11.11, lane_width=3.25, demand_scale=0.9,
-        arms=(Arm('E', 0.0, 1, 1, 1.2), Arm('N', 85.0, 1, 1, 0.5, curve_deg=25.0),
+        arms=(Arm('E', 0.0, 1, 1, 1.2, midblock_m=45.0),
+              Arm('N', 85.0, 1, 1, 0.5, curve_deg=25.0),
               Arm('W', 180.0, 1, 1, 1.2), Arm('S', 265.0, 1, 1, 0.5, curve_deg=-20.0))),
 }
 
 #: Arms of the realistic junctions [m]: still longer than the roadside range, but less of the
 #: network is free-flow road far from the junction, where real recordings have no tracks.
 REALISTIC_ARM_LENGTH_M = 140.0
-REALISTIC_JUNCTIONS = {k: replace(v, arm_length=REALISTIC_ARM_LENGTH_M)
+REALISTIC_JUNCTIONS = {k: replace(v, arm_length=REALISTIC_ARM_LENGTH_M, turn_lat_accel=3.0)
                        for k, v in REALISTIC_JUNCTIONS.items()}
 
 #: Every junction by name (legacy and realistic names never clash).
@@ -271,6 +285,14 @@ def nodes_xml(spec: JunctionSpec) -> str:
     for arm in spec.arms:
         x, y = _outer_xy(spec, arm)
         lines.append(f'  <node id={quoteattr(arm.name)} x="{x:.2f}" y="{y:.2f}" type="priority"/>')
+        if arm.midblock_m > 0:
+            if arm.curve_deg:
+                raise ValueError(f'{spec.name}: a mid-block crossing needs a straight arm')
+            hx, hy = _hub_xy(spec, arm)
+            a = math.radians(arm.angle_deg)
+            lines.append(f'  <node id={quoteattr(arm.mid_node)} '
+                         f'x="{hx + arm.midblock_m * math.cos(a):.2f}" '
+                         f'y="{hy + arm.midblock_m * math.sin(a):.2f}" type="priority"/>')
     lines.append('</nodes>')
     return '\n'.join(lines) + '\n'
 
@@ -288,6 +310,18 @@ def edges_xml(spec: JunctionSpec) -> str:
         shape = _arm_shape(spec, arm)
         in_shape = _shape_attr(shape[::-1]) if shape else ''
         out_shape = _shape_attr(shape) if shape else ''
+        if arm.midblock_m > 0:
+            mid = quoteattr(arm.mid_node)
+            lines += [
+                f'  <edge id={quoteattr(arm.in_edge)} from={quoteattr(arm.name)} to={mid} '
+                f'numLanes="{arm.lanes_in}" priority="{prio}" {common}/>',
+                f'  <edge id="{arm.mid_node}2{arm.hub}" from={mid} to={hub} '
+                f'numLanes="{arm.lanes_in}" priority="{prio}" {common}/>',
+                f'  <edge id="{arm.hub}2{arm.mid_node}" from={hub} to={mid} '
+                f'numLanes="{arm.lanes_out}" priority="{prio}" {common}/>',
+                f'  <edge id={quoteattr(arm.out_edge)} from={mid} to={quoteattr(arm.name)} '
+                f'numLanes="{arm.lanes_out}" priority="{prio}" {common}/>']
+            continue
         lines.append(f'  <edge id={quoteattr(arm.in_edge)} from={quoteattr(arm.name)} to={hub} '
                      f'numLanes="{arm.lanes_in}" priority="{prio}" {common}{in_shape}/>')
         lines.append(f'  <edge id={quoteattr(arm.out_edge)} from={hub} to={quoteattr(arm.name)} '
@@ -301,11 +335,18 @@ def edges_xml(spec: JunctionSpec) -> str:
 
 
 def connections_xml(spec: JunctionSpec) -> str:
-    """Plain connection XML: one prioritised pedestrian crossing over every arm at its hub."""
+    """Plain connection XML: at an unsignalised junction one prioritised pedestrian crossing over
+    every arm at its hub; on every arm with one, the unprioritised mid-block crossing."""
     lines = ['<connections>']
     for arm in spec.arms:
-        lines.append(f'  <crossing node={quoteattr(arm.hub)} '
-                     f'edges="{arm.in_edge} {arm.out_edge}" priority="true"/>')
+        if spec.kind != 'signalised':
+            inner_in = f'{arm.mid_node}2{arm.hub}' if arm.midblock_m > 0 else arm.in_edge
+            inner_out = f'{arm.hub}2{arm.mid_node}' if arm.midblock_m > 0 else arm.out_edge
+            lines.append(f'  <crossing node={quoteattr(arm.hub)} '
+                         f'edges="{inner_in} {inner_out}" priority="true"/>')
+        if arm.midblock_m > 0:
+            lines.append(f'  <crossing node={quoteattr(arm.mid_node)} '
+                         f'edges="{arm.in_edge} {arm.out_edge}" priority="false"/>')
     lines.append('</connections>')
     return '\n'.join(lines) + '\n'
 
@@ -336,7 +377,9 @@ def build_network(spec: JunctionSpec, folder: str | os.PathLike) -> Path:
            '--seed', '1']
     if spec.roundabout_radius > 0:
         cmd += ['--roundabouts.guess', 'true']
-    if spec.kind != 'signalised':
+    if spec.turn_lat_accel > 0:
+        cmd += ['--junctions.limit-turn-speed', f'{spec.turn_lat_accel}']
+    if spec.kind != 'signalised' or any(a.midblock_m > 0 for a in spec.arms):
         # Zebra crossings where pedestrians have priority (as the law says in China), instead of
         # the guessed ones, where pedestrians wait for a gap in the traffic, often for minutes.
         con = folder / f'{spec.name}.con.xml'

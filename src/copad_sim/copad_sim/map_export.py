@@ -185,8 +185,11 @@ def export_map(net_path: str | os.PathLike, spec: JunctionSpec) -> MapExport:
             'centerline': [_pt(*a.tolist()), _pt(*b.tolist())], 'lane_id': ids[sid]}
 
     crosswalks = {}
+    # Mid-block crossings are unmarked: people cross there, but the map has no crosswalk.
+    unmarked = {a.mid_node for a in spec.arms if a.midblock_m > 0}
     crossings = sorted(e.getID() for e in net.getEdges(withInternal=True)
-                       if e.getFunction() == 'crossing')
+                       if e.getFunction() == 'crossing'
+                       and _junction_of_internal(e.getID()) not in unmarked)
     for k, eid in enumerate(crossings):
         lane = net.getEdge(eid).getLanes()[0]
         shape = np.asarray(lane.getShape(), dtype=np.float64)[:, :2] + (ox, oy)

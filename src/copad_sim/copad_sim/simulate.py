@@ -115,6 +115,19 @@ def _wander(ls, state: dict[str, tuple[float, float]], vids: list[str],
         ls.vehicle.setSpeedFactor(vid, base * (1.0 + x))
 
 
+def _wander_persons(ls, state: dict[str, tuple[float, float]], pids: list[str],
+                    rng: np.random.Generator) -> None:
+    """The same drift for walking speeds (+-10 %): people slow down, hurry and look around."""
+    a = float(np.exp(-WANDER_EVERY * STEP_S / WANDER_TAU_S))
+    noise = rng.standard_normal(len(pids)) * 1.25 * WANDER_STD * float(np.sqrt(1.0 - a * a))
+    for pid, n in zip(pids, noise.tolist()):
+        key = 'person:' + pid
+        base, x = state.get(key) or (ls.person.getMaxSpeed(pid), 0.0)
+        x = min(max(a * x + n, -WANDER_CLIP), WANDER_CLIP)
+        state[key] = (base, x)
+        ls.person.setSpeed(pid, base * (1.0 + x))
+
+
 def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = None
             ) -> SimRecord:
     var = (ls.VAR_POSITION, ls.VAR_ANGLE, ls.VAR_SPEED)
@@ -174,6 +187,7 @@ def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = 
         if wander_rng is not None and k % WANDER_EVERY == 0:
             # Sorted ids, so the draws (and the run) are deterministic.
             _wander(ls, wander, sorted(ls.vehicle.getIDList()), wander_rng)
+            _wander_persons(ls, wander, sorted(ls.person.getIDList()), wander_rng)
         for j, tid in enumerate(tls_ids):
             tls_phase[k, j] = ls.trafficlight.getPhase(tid)
             tls_remain[k, j] = ls.trafficlight.getNextSwitch(tid) - now

@@ -36,7 +36,9 @@ def test_scene_shape_and_labels(scenes):
             # Projected coordinates like the real data.
             assert view.position[:, 0].min() > 4e5 and view.position[:, 1].min() > 4.7e6
         assert len(np.unique(s.ground_truth.timestamp)) == 100
-        assert 15 <= len(np.unique(s.ground_truth.track_id)) <= 90
+        # Light runs (demand factor 0.5) at the quiet unsignalised junctions after the tiny 40 s
+        # warm-up have about a dozen agents.
+        assert 8 <= len(np.unique(s.ground_truth.track_id)) <= 90
 
 
 def test_ground_truth_is_physically_plausible(scenes, dense_scenes):
