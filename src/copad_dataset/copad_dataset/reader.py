@@ -139,7 +139,10 @@ def _read_table_fast(path: str, expected: tuple[str, ...], float_columns: tuple[
                 return None                         # text in a number column, huge integers
             columns[name] = col
             continue
-        idx, uniq = _pd.factorize(col, use_na_sentinel=False)
+        if len(col) and (col == col[0]).all():     # constant (city, intersect_id): no hashing
+            uniq, idx = np.array([col[0]], dtype=object), np.zeros(len(col), dtype=np.intp)
+        else:
+            idx, uniq = _pd.factorize(col, use_na_sentinel=False)
         if any(u != u.strip() for u in uniq):
             return None                             # the slow path strips cells
         uniq = np.asarray(uniq, dtype=str) if len(uniq) else np.zeros(0, '<U1')

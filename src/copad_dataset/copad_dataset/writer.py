@@ -88,7 +88,10 @@ def _time_column(values: np.ndarray) -> list[str]:
 
 
 def _str_column(values: np.ndarray) -> list[str]:
-    return [str(v) for v in np.asarray(values).tolist()]
+    values = np.asarray(values)
+    if values.dtype.kind == 'U':
+        return values.tolist()          # already Python str
+    return [str(v) for v in values.tolist()]
 
 
 def _check_lengths(view: ViewTracks) -> None:
@@ -116,9 +119,22 @@ def atomic_write_text(path: str | PathLike, text: str) -> None:
 
 
 def atomic_copy(src: str | PathLike, dst: str | PathLike) -> None:
-    """Copy the file ``src`` to ``dst`` byte for byte, atomically (creating parent folders)."""
-    with open(src, 'rb') as f:
-        atomic_write_bytes(dst, f.read())
+    """Copy the file ``src`` to ``dst`` byte for byte, atomically (creating parent folders;
+    the kernel copies, ``shutil.copyfile``)."""
+    import shutil
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{dst.name}.', suffix='.tmp', dir=dst.parent)
+    os.close(fd)
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
 
 
 def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
