@@ -1,6 +1,7 @@
 """Read time per scene: the fast path, the slow path, an older reader and plain pandas, interleaved.
 
     python -m copad_dataset.bench ROOT [--split val] [--repeats 3] [--before DIR] [--json OUT]
+    python -m copad_dataset.bench ROOT --flips [--split val] [--before DIR]   # un-flip vs truth
 
 Per scene and repeat every method reads the same scene once, in an order that rotates from scene
 to scene (ABCD, BCDA, ...), so load changes on a shared machine hit all methods alike. Methods:
@@ -96,6 +97,59 @@ def bench_read(root, split: str = 'val', *, repeats: int = 3, full: bool = False
     return out
 
 
+def flip_accuracy(root, split: str = 'val', before_dir: str | None = None) -> dict:
+    """The heading un-flip of roadside views scored against the ground truth of synthesized
+    scenes (``copad-ground-truth/``, which holds each agent's roadside id per row): a roadside
+    row read without un-flip is a flip when its heading is more than pi/2 from the truth.
+    Counts per reader: flips fixed, flips missed, right headings turned (false repairs)."""
+    from . import layout
+    from .reader import read_view, unflip_headings
+    logging.getLogger('copad_dataset').setLevel(logging.ERROR)
+    readers = {'now': unflip_headings}
+    if before_dir:
+        sys.path.insert(0, before_dir)
+        old = importlib.import_module('copad_dataset_before.reader')
+        old_vt = importlib.import_module('copad_dataset_before.scene').ViewTracks
+
+        def _old(view):
+            return old.unflip_headings(old_vt(**{f: getattr(view, f)
+                                                 for f in view.__dataclass_fields__}))
+        readers['before'] = _old
+
+    def wrap(a):
+        return (a + np.pi) % (2 * np.pi) - np.pi
+    out = {name: dict(fixed=0, missed=0, false_repairs=0) for name in readers}
+    flips = rows = 0
+    for sid in layout.list_scenes(root, split):
+        gt_path = layout.ground_truth_csv(root, split, sid)
+        inf_path = layout.view_csv(root, 'infrastructure', split, sid)
+        if not (gt_path.is_file() and inf_path.is_file()):
+            continue
+        inf, _ = read_view(inf_path, fix_headings=False)
+        gt, _ = read_view(gt_path, fix_headings=False)
+        truth = {(r, int(round(t * 10))): h for r, t, h in
+                 zip(gt.road_side_id.tolist(), gt.timestamp.tolist(), gt.heading.tolist()) if r}
+        keys = [(r, int(round(t * 10))) for r, t in zip(inf.track_id.tolist(),
+                                                          inf.timestamp.tolist())]
+        idx = np.array([i for i, k in enumerate(keys) if k in truth], dtype=np.int64)
+        if not len(idx):
+            continue
+        h_true = np.array([truth[keys[i]] for i in idx])
+        raw = inf.heading[idx]
+        flipped = np.abs(wrap(raw - h_true)) > np.pi / 2
+        flips += int(flipped.sum())
+        rows += len(idx)
+        for name, fn in readers.items():
+            h = fn(inf)[0].heading[idx]
+            changed = np.abs(wrap(h - raw)) > 1e-9
+            right = np.abs(wrap(h - h_true)) <= np.pi / 2
+            out[name]['fixed'] += int((flipped & right).sum())
+            out[name]['missed'] += int((flipped & ~right).sum())
+            out[name]['false_repairs'] += int((~flipped & changed).sum())
+    return dict(root=str(root), split=split, roadside_rows_with_truth=rows, flips=flips,
+                **out)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog='python -m copad_dataset.bench', description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -107,9 +161,14 @@ def main(argv=None) -> int:
                    help='folder holding copad_dataset_before/ (an older copy of the package)')
     p.add_argument('--max-scenes', type=int, default=None)
     p.add_argument('--json', default=None, help='also write the result here')
+    p.add_argument('--flips', action='store_true',
+                   help='instead: score the heading un-flip against copad-ground-truth/')
     a = p.parse_args(argv)
-    res = bench_read(a.root, a.split, repeats=a.repeats, full=a.full, before_dir=a.before,
-                     max_scenes=a.max_scenes)
+    if a.flips:
+        res = flip_accuracy(a.root, a.split, a.before)
+    else:
+        res = bench_read(a.root, a.split, repeats=a.repeats, full=a.full, before_dir=a.before,
+                         max_scenes=a.max_scenes)
     print(json.dumps(res, indent=2))
     if a.json:
         with open(a.json, 'w', encoding='utf-8') as f:
