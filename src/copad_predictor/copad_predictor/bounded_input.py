@@ -166,3 +166,54 @@ def check_lights_cdr(buf, caps: InputCaps) -> int:
         r.align(4)
         r.skip(12, f'lights[{i}].remaining')
     return n
+
+
+def decode_lane_map(buf, caps: InputCaps):
+    """Serialized copad_msgs/LaneMap -> (map_id, [LaneSegmentData]) without building the message:
+    every claimed length is checked (against the caps and the bytes there) before it is used,
+    the centreline points are numpy views copied once per lane (no Python object per point), and
+    each string is bounded by ``caps.max_string_bytes``. Raises MessageConversionError naming the
+    field; the same checks as ``convert.lane_map_to_lanes`` (turn code, finite points)."""
+    from copad_dataset.scene import LaneSegmentData
+    from copad_msgs_py import codes
+    from copad_msgs_py.cdr_read import Reader
+    from copad_msgs_py.errors import MessageConversionError
+    r = Reader(buf, caps.max_string_bytes)
+    r.header()
+    map_id = r.string('map_id')
+    n = r.seq_count('lanes', caps.max_map_lanes, 4 * 8 + 3)
+    lanes, total = [], 0
+    for i in range(n):
+        lane_id = r.string(f'lanes[{i}].id')
+        k = r.seq_count(f'lanes[{i}].centerline', caps.max_lane_points, 24)
+        total += k
+        if total > caps.max_map_points:
+            raise MessageConversionError(f'lanes[{i}].centerline', f'{total} points in the map so '
+                                         f'far, at most {caps.max_map_points} allowed')
+        pts = np.zeros((0, 2))
+        if k:
+            r.align(8)
+            r.need(24 * k, f'lanes[{i}].centerline')
+            pts = np.frombuffer(r.buf, dtype=r.order + 'f8', count=3 * k,
+                                offset=r.pos).reshape(k, 3)[:, :2].astype(np.float64)
+            r.pos += 24 * k
+            if not np.isfinite(pts).all():
+                raise MessageConversionError(f'lanes[{i}].centerline', 'not finite')
+        r.need(3, f'lanes[{i}].flags')
+        is_inter, turn, control = bytes(r.buf[r.pos:r.pos + 3])
+        r.pos += 3
+        if turn >= len(codes.TURN_DIRECTIONS):
+            raise MessageConversionError(f'lanes[{i}].turn_direction', f'unknown value {turn}')
+        lane_type = r.string(f'lanes[{i}].lane_type')
+        refs = []
+        for name in ('predecessors', 'successors'):
+            m = r.seq_count(f'lanes[{i}].{name}', caps.max_lane_refs, 4)
+            refs.append([r.string(f'lanes[{i}].{name}[{j}]') for j in range(m)])
+        left = r.string(f'lanes[{i}].left_neighbor_id')
+        right = r.string(f'lanes[{i}].right_neighbor_id')
+        lanes.append(LaneSegmentData(
+            lane_id=lane_id, centerline=pts, is_intersection=bool(is_inter),
+            turn_direction=codes.TURN_DIRECTIONS[turn], has_traffic_control=bool(control),
+            lane_type=lane_type, l_neighbor_id=left or None, r_neighbor_id=right or None,
+            predecessors=refs[0], successors=refs[1]))
+    return map_id, lanes

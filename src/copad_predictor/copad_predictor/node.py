@@ -35,7 +35,8 @@ from copad_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
 from copad_msgs_py.spin import run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
-from copad_predictor.bounded_input import InputCaps, InputRefused, check_hdmap, check_lights_cdr
+from copad_predictor.bounded_input import (InputCaps, InputRefused, check_hdmap, check_lights_cdr,
+                                           decode_lane_map)
 from copad_predictor.inference import Forecaster
 from copad_predictor.live import LivePredictor, check_prediction
 
@@ -384,9 +385,9 @@ class PredictorNode(Node):
 
     def _on_map_raw(self, data: bytes) -> None:
         try:
-            cdr_read.check_lane_map(data, self.caps.cdr_limits())   # before any allocation
-            msg = deserialize_message(data, LaneMap)
-            self._set_map(str(msg.map_id), convert.lane_map_to_lanes(msg), 'map message')
+            # Every claimed length checked before use; points straight into numpy.
+            map_id, lanes = decode_lane_map(data, self.caps)
+            self._set_map(map_id, lanes, 'map message')
         except Exception as exc:  # noqa: BLE001
             self._map_refused(exc)
 

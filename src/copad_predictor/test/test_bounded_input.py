@@ -109,3 +109,34 @@ def test_config_yaml_uses_a_safe_loader(tmp_path):
     with pytest.raises(yaml.YAMLError):
         CoPADConfig.load_yaml(p)
     assert not marker.exists()
+
+
+def test_decode_lane_map_equals_rclpy_and_convert():
+    import numpy as np
+    from geometry_msgs.msg import Point
+    from rclpy.serialization import serialize_message
+
+    from copad_msgs.msg import LaneMap, LaneSegment
+    from copad_msgs_py.convert import lane_map_to_lanes
+    from copad_msgs_py.errors import MessageConversionError
+    from copad_predictor.bounded_input import decode_lane_map
+    lanes = [LaneSegment(id=f'{100 + i}', centerline=[Point(x=1.5 * j, y=-2.0 * i)
+                                                      for j in range(3 + i)],
+                         is_intersection=bool(i % 2), turn_direction=i % 4,
+                         has_traffic_control=i == 1, lane_type='CITY_DRIVING',
+                         predecessors=[str(i)] * i, successors=['7', '8'][:i],
+                         left_neighbor_id='x' if i else '', right_neighbor_id='')
+             for i in range(4)]
+    msg = LaneMap(map_id='hdmap9', lanes=lanes)
+    map_id, got = decode_lane_map(serialize_message(msg), InputCaps())
+    want = lane_map_to_lanes(msg)
+    assert map_id == 'hdmap9' and len(got) == len(want) == 4
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a.centerline, b.centerline)
+        assert {k: v for k, v in vars(a).items() if k != 'centerline'} == \
+            {k: v for k, v in vars(b).items() if k != 'centerline'}
+    bad = LaneMap(lanes=[LaneSegment(id='1', turn_direction=99)])
+    with pytest.raises(MessageConversionError, match='turn_direction'):
+        decode_lane_map(serialize_message(bad), InputCaps())
+    with pytest.raises(MessageConversionError, match=r'lanes\[0\].centerline.*at most 2'):
+        decode_lane_map(serialize_message(msg), InputCaps(max_lane_points=2))

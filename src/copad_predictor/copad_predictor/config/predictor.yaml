@@ -3,16 +3,25 @@
 copad_predictor:
   ros__parameters:
     checkpoint: ""            # "" = the shipped checkpoint; "none" = constant velocity only
-    device: cpu               # cpu | cuda
+    device: cpu               # cpu | cuda | cuda:N (cuda without CUDA: the model runs on the CPU, warned)
     num_threads: 2            # torch intra-op threads
     map_file: ""              # hdmap<N>.json to load instead of waiting for /v2x/map
     frame_id: map             # world frame expected on input and used on output
     min_history_steps: 2      # agents with fewer valid steps are not predicted
     drop_after_s: 2.0         # forget agents unseen for this long
-    max_agents: 256           # history capacity and per-frame cap (extra tracks dropped, counted)
-    predict_rate_hz: 0.0      # 0 = predict every fused frame; > 0 = at most this rate
+    max_agents: 256           # [1, 4096] history capacity and per-frame cap (extra tracks dropped, counted)
+    predict_rate_hz: 0.0      # 0 = predict every fused frame; else at most this rate, in [0.1, 100]
     publish_markers: true
     marker_rate_hz: 2.0        # markers at most this often (visualisation only)
     marker_line_width: 0.3
     max_future_stamp_s: 5.0   # a frame this far ahead is dropped unless the next one confirms the jump
     diagnostics_period_s: 1.0
+    streaming: true           # encode only each frame's new step (cached past steps); false = full recompute
+    caps:                     # bounded resources (README "Bounded resources"); a message over a cap is refused, counted
+      max_tracks_per_message: 65536   # a fused frame claiming more tracks is dropped before it is decoded
+      max_map_lanes: 100000
+      max_lane_points: 10000          # centreline points of one lane
+      max_map_points: 2000000         # centreline points of one map
+      max_string_bytes: 256           # lane ids, frame ids, lane types...
+      max_lights: 4096                # traffic lights per message
+      max_map_file_mb: 128            # largest map_file read
