@@ -92,6 +92,9 @@ class OfflineConfig:
     #: Second matching rounds that absorb a source tracker's id switch (see offline._groups).
     stitch: bool = True
     roadside_id_prefix: str = 'inf-'   # id prefix of roadside-only tracks
+    #: Rauch-Tung-Striebel smoothing of the fused pairs over the history (the filter alone lags
+    #: at steps only one view saw; the last history step is the same either way).
+    smooth: bool = True
 
 
 @dataclass

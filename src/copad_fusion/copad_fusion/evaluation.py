@@ -18,7 +18,11 @@ Hungarian algorithm on the centre distance, gated at ``radius`` = 2 m, as in CLE
   farther than ``radius`` from every agent; ``duplicate_rows``: unassigned rows within ``radius``
   of an agent (the same object reported twice, e.g. an unmerged vehicle/roadside pair);
 - ``merges`` / ``wrong_merges``: distinct (car_side_id, road_side_id) provenance pairs of fused
-  rows, and those whose two source ids never belonged to the same ground-truth agent.
+  rows, and those whose two source ids never belonged to the same ground-truth agent. The
+  dataset's ``-1`` (and ``''``) mean "no partner" and are never an id.
+- ``rmse_both`` / ``rmse_vehicle_only`` / ``rmse_roadside_only``: the RMSE split by which sources
+  saw the agent at that step (the ground truth's ``car_side_id`` / ``road_side_id`` of the row),
+  so a method is compared with the raw views on the same agent-steps.
 """
 from __future__ import annotations
 
@@ -41,9 +45,36 @@ from .tracks import (SOURCE_FUSED, SOURCE_ROADSIDE, batches_from_view, decode_su
                      decode_tags, decode_types, numeric_ids)
 
 METHODS = ('vehicle_only', 'roadside_only', 'offline_fusion', 'ppvic', 'online_fusion')
+#: Which sources saw a ground-truth agent at a step (index into the per-category counts).
+SEEN = ('both', 'vehicle_only', 'roadside_only')
 _COUNTS = ('gt_agent_steps', 'covered', 'assigned', 'sq_err', 'heading_abs_err', 'heading_n',
            'id_switches', 'tracks', 'false_tracks', 'rows', 'false_rows', 'duplicate_rows',
-           'merges', 'wrong_merges')
+           'merges', 'wrong_merges',
+           *(f'{k}_{c}' for c in SEEN for k in ('assigned', 'sq_err')))
+#: Provenance strings that mean "no track" (the dataset writes -1, this project '').
+NO_ID = ('', '-1')
+
+
+def _is_id(ids: np.ndarray) -> np.ndarray:
+    """(N,) bool: provenance entries that name a source track (not '' or '-1')."""
+    ids = np.char.strip(np.asarray(ids, dtype=str))
+    return ~np.isin(ids, NO_ID)
+
+
+def _seen_grid(gt: ViewTracks, ts: np.ndarray) -> np.ndarray:
+    """(N, T) int8 on ``gt.to_grid(ts)``'s agents: 0 both sources saw the agent, 1 vehicle
+    only, 2 roadside only, -1 neither (or no row)."""
+    ids, inv = np.unique(gt.track_id, return_inverse=True)
+    out = np.full((len(ids), len(ts)), -1, np.int8)
+    if not len(ts) or not len(gt):
+        return out
+    step = np.rint((gt.timestamp - ts[0]) / 0.1).astype(np.int64)
+    on = (step >= 0) & (step < len(ts))
+    on[on] &= np.abs(ts[step[on]] - gt.timestamp[on]) < 1e-3
+    v, r = _is_id(gt.car_side_id), _is_id(gt.road_side_id)
+    cat = np.where(v & r, 0, np.where(v, 1, np.where(r, 2, -1))).astype(np.int8)
+    out[inv[on], step[on]] = cat[on]
+    return out
 
 
 def _history(view: ViewTracks | None, ts: np.ndarray) -> ViewTracks:
@@ -66,6 +97,7 @@ def score_tracks(scene: Scene, tracks: ViewTracks, *, history_steps: int = 50,
     c['gt_agent_steps'] = int(g.valid.sum())
     c['tracks'] = k.num_agents
     c['rows'] = int(k.valid.sum())
+    seen = _seen_grid(gt, ts)
     last_id = np.full(g.num_agents, -1, np.int64)           # last track index assigned per agent
     ever = np.zeros(k.num_agents, bool)
     gspeed = np.hypot(g.velocity[..., 0], g.velocity[..., 1])
@@ -81,7 +113,12 @@ def score_tracks(scene: Scene, tracks: ViewTracks, *, history_steps: int = 50,
         res = solve(d, near)
         ga, tb = a[res.matches[:, 0]], b[res.matches[:, 1]]
         c['assigned'] += len(ga)
-        c['sq_err'] += float((d[res.matches[:, 0], res.matches[:, 1]] ** 2).sum())
+        sq = d[res.matches[:, 0], res.matches[:, 1]] ** 2
+        c['sq_err'] += float(sq.sum())
+        cat = seen[ga, s]
+        for j, name in enumerate(SEEN):
+            c[f'assigned_{name}'] += int((cat == j).sum())
+            c[f'sq_err_{name}'] += float(sq[cat == j].sum())
         moving = gspeed[ga, s] >= 1.0
         dh = np.abs((g.heading[ga, s] - k.heading[tb, s]) % np.pi)
         dh = np.minimum(dh, np.pi - dh)
@@ -101,11 +138,11 @@ def score_tracks(scene: Scene, tracks: ViewTracks, *, history_steps: int = 50,
     c['false_rows'] += int(k.valid[:, no_gt].sum())
     c['false_tracks'] = int((~ever).sum())
     # Wrong merges: provenance pairs whose source ids never belonged to one agent.
-    fused = (tr.car_side_id != '') & (tr.road_side_id != '')
+    fused = _is_id(tr.car_side_id) & _is_id(tr.road_side_id)
     if fused.any():
         combos = np.unique(np.stack([tr.car_side_id[fused], tr.road_side_id[fused]], axis=1), axis=0)
-        cv = gt.car_side_id != ''
-        cr = gt.road_side_id != ''
+        cv = _is_id(gt.car_side_id)
+        cr = _is_id(gt.road_side_id)
         truth_v = set(zip(gt.car_side_id[cv].tolist(), gt.track_id[cv].tolist()))
         truth_r = set(zip(gt.road_side_id[cr].tolist(), gt.track_id[cr].tolist()))
         agents_v: dict = {}
@@ -124,9 +161,14 @@ def summarize(c: dict) -> dict:
     """Rates from summed counts."""
     def div(a, b):
         return float(a) / b if b else float('nan')
+    def rmse(sq, n):
+        return float(np.sqrt(sq / n)) if n else float('nan')
     return {
         'completeness': div(c['covered'], c['gt_agent_steps']),
-        'rmse': float(np.sqrt(div(c['sq_err'], c['assigned']))) if c['assigned'] else float('nan'),
+        'rmse': rmse(c['sq_err'], c['assigned']),
+        **{f'rmse_{name}': rmse(c.get(f'sq_err_{name}', 0.0), c.get(f'assigned_{name}', 0))
+           for name in SEEN},
+        **{f'assigned_{name}': int(c.get(f'assigned_{name}', 0)) for name in SEEN},
         'heading_err_deg': float(np.degrees(div(c['heading_abs_err'], c['heading_n']))),
         'id_switches': int(c['id_switches']),
         'tracks': int(c['tracks']),
@@ -222,15 +264,17 @@ def aggregate(per_scene: list[dict]) -> dict:
         for method, c in res.items():
             acc = total.setdefault(method, dict.fromkeys(_COUNTS, 0))
             for key in _COUNTS:
-                acc[key] += c[key]
+                acc[key] += c.get(key, 0)
     return {method: summarize(c) for method, c in total.items()}
 
 
 def markdown_table(summary: dict, n_scenes: int) -> str:
-    cols = ('completeness', 'rmse', 'heading_err_deg', 'id_switches', 'false_tracks',
-            'duplicate_rate', 'merges', 'wrong_merges')
+    cols = ('completeness', 'rmse', 'rmse_both', 'rmse_vehicle_only', 'rmse_roadside_only',
+            'heading_err_deg', 'id_switches', 'false_tracks', 'duplicate_rate', 'merges',
+            'wrong_merges')
     lines = [f'Fusion quality over the history ({n_scenes} scenes, scored against ground truth; '
-             'assignment radius 2 m)', '',
+             'assignment radius 2 m; rmse_* = RMSE [m] at the agent-steps that both sources / the '
+             'vehicle only / the roadside only saw)', '',
              '| method | ' + ' | '.join(cols) + ' |',
              '|---|' + '---|' * len(cols)]
     for method, m in summary.items():
@@ -272,8 +316,13 @@ def main(argv=None) -> int:
     p.add_argument('--json', required=True, help='output JSON file')
     p.add_argument('--markdown', required=True, help='output markdown file')
     a = p.parse_args(argv)
+    from copad_dataset.errors import DatasetError
     from copad_dataset.layout import list_scenes
-    scenes = list(list_scenes(a.dataset, a.split))
+    try:
+        scenes = list(list_scenes(a.dataset, a.split))
+    except DatasetError as exc:
+        print(f'copad-fusion-eval: {exc}', file=sys.stderr)
+        return 2
     if a.max_scenes is not None:
         scenes = scenes[:a.max_scenes]
     jobs = [(a.dataset, a.split, sid, a.online_bag_output, a.latency_steps) for sid in scenes]
@@ -291,7 +340,17 @@ def main(argv=None) -> int:
             if r is not None:
                 results.append(r)
     if not results:
-        print('no scene with ground truth found', file=sys.stderr)
+        from copad_dataset.layout import GROUND_TRUTH_DIR
+        gt_dir = Path(a.dataset) / GROUND_TRUTH_DIR / a.split / 'data'
+        what = (f'{len(scenes)} scene(s) of split {a.split!r} found, none with a ground-truth file'
+                if scenes else f'no scene of split {a.split!r} found')
+        print(f'copad-fusion-eval: no scene with ground truth found in {a.dataset} ({what}).\n'
+              f'  It looks for {gt_dir}/<scene>.csv ({GROUND_TRUTH_DIR}/ is this project\'s '
+              'extension of the V2X-Seq layout; the real dataset has none).\n'
+              '  To score fusion, run it on scenes made by copad-sim (e.g. `copad-sim -o DIR '
+              '--scenes-val 30` then `copad-fusion-eval DIR ...`), or put per-scene ground-truth '
+              'CSVs (the cooperative-trajectories columns, one id per real object) in that folder; '
+              'check --split.', file=sys.stderr)
         return 1
     summary = aggregate(results)
     Path(a.json).write_text(json.dumps({'split': a.split, 'scenes': len(results),

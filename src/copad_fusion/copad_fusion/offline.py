@@ -339,6 +339,42 @@ def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
     return xs, Ps
 
 
+def smooth_pairs(xs, Ps, cfg: FusionConfig, dt: float = STEP_S):
+    """Rauch-Tung-Striebel smoothing of :func:`kalman_fuse_pairs` output over the history.
+
+    xs (K, T, 4) filtered states, Ps (K, T, 2, 2) their shared per-axis covariance [p, v].
+    Returns the smoothed states (K, T, 4): every step uses the measurements of the whole history
+    (the filter alone uses only the past ones, so at a step only one view saw it lags behind a
+    turn and can come out worse than that view's raw row). The last step is unchanged (= the
+    filtered state), so the state at the end of the history, from which the model predicts, is
+    the same. Steps before a pair's first measurement are meaningless as in the filter.
+    """
+    k, t = xs.shape[:2]
+    if t < 2 or k == 0:
+        return xs.copy()
+    q = cfg.noise.process_accel_std ** 2
+    qa, qb, qc = 0.25 * dt ** 4 * q, 0.5 * dt ** 3 * q, dt ** 2 * q
+    out = xs.copy()
+    for s in range(t - 2, -1, -1):
+        a, b, c = Ps[:, s, 0, 0], Ps[:, s, 0, 1], Ps[:, s, 1, 1]
+        # predicted covariance F P F^T + Q and the gain C = P F^T (F P F^T + Q)^-1
+        pa = a + 2.0 * dt * b + dt * dt * c + qa
+        pb = b + dt * c + qb
+        pc = c + qc
+        det = np.maximum(pa * pc - pb * pb, 1e-300)
+        m11, m12, m21, m22 = a + dt * b, b, b + dt * c, c          # P F^T
+        c11 = (m11 * pc - m12 * pb) / det
+        c12 = (-m11 * pb + m12 * pa) / det
+        c21 = (m21 * pc - m22 * pb) / det
+        c22 = (-m21 * pb + m22 * pa) / det
+        pos, vel = xs[:, s, :2], xs[:, s, 2:]
+        dp = out[:, s + 1, :2] - (pos + dt * vel)
+        dv = out[:, s + 1, 2:] - vel
+        out[:, s, :2] = pos + c11[:, None] * dp + c12[:, None] * dv
+        out[:, s, 2:] = vel + c21[:, None] * dp + c22[:, None] * dv
+    return out
+
+
 def _fill_nearest(values, valid):
     """Per row, replace invalid entries by the nearest earlier valid one (else the next one)."""
     k, t = valid.shape
@@ -419,7 +455,9 @@ def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
         st = np.broadcast_to(np.arange(t), rj.shape)
         zv = np.concatenate([gv.position[iv, :, :2] - origin, gv.velocity[iv]], axis=-1)
         zi = np.concatenate([gi.position[rj, st, :2] - origin, gi.velocity[rj, st]], axis=-1)
-        xs, _ = kalman_fuse_pairs(zv, mv, zi, mi, cfg, STEP_S)
+        xs, Ps = kalman_fuse_pairs(zv, mv, zi, mi, cfg, STEP_S)
+        if cfg.offline.smooth:
+            xs = smooth_pairs(xs, Ps, cfg, STEP_S)
         ref_heading = _fill_nearest(gv.heading[iv], mv)
         heading = np.where(mv, gv.heading[iv], align_mod_pi(gi.heading[rj, st], ref_heading))
         z = np.where(mv, gv.position[iv, :, 2], gi.position[rj, st, 2])

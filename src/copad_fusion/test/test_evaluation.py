@@ -103,3 +103,48 @@ def test_main_help(capsys):
         ev.main(['--help'])
     assert e.value.code == 0
     assert 'copad-fusion-eval' in capsys.readouterr().out
+
+
+def test_dataset_minus_one_means_no_partner():
+    """Issue 12: the dataset writes -1 for "no partner" in car_side_id / road_side_id; it was
+    counted as an id (the dataset's own cooperative view scored 359 wrong merges of 608)."""
+    sc, tracks = _hand_scene()
+    for v in (sc.ground_truth, tracks):
+        v.car_side_id = np.where(v.car_side_id == '', '-1', v.car_side_id).astype('<U32')
+        v.road_side_id = np.where(v.road_side_id == '', '-1', v.road_side_id).astype('<U32')
+    assert (tracks.car_side_id == '-1').sum() == 20          # z, f, d: no partner on either side
+    s = ev.summarize(ev.score_tracks(sc, tracks))
+    assert s['merges'] == 2 and s['wrong_merges'] == 1
+    assert s['rmse_roadside_only'] == pytest.approx(0.0)     # b: car_side_id -1 = vehicle did not see
+
+
+def test_rmse_split_by_the_sources_that_saw_the_agent():
+    sc, tracks = _hand_scene()
+    s = ev.summarize(ev.score_tracks(sc, tracks))
+    # a: both sources saw it (errors 0.3 then 0.4); b: roadside only (track z, error 0)
+    assert s['assigned_both'] == 50 and s['assigned_roadside_only'] == 10
+    assert s['assigned_vehicle_only'] == 0 and np.isnan(s['rmse_vehicle_only'])
+    assert s['rmse_both'] == pytest.approx(np.sqrt((25 * 0.09 + 25 * 0.16) / 50))
+    assert s['rmse_roadside_only'] == pytest.approx(0.0)
+    assert 'rmse_vehicle_only' in ev.markdown_table(ev.aggregate([{'x': ev.score_tracks(sc, tracks)}]), 1)
+
+
+def test_main_without_ground_truth_names_the_folder_and_what_to_do(tmp_path, capsys):
+    from copad_dataset.writer import write_scene
+    s = make_scene(20, n_agents=5, scene_id='100')
+    s.ground_truth = None
+    write_scene(tmp_path / 'ds', s)
+    assert ev.main([str(tmp_path / 'ds'), '--json', str(tmp_path / 'e.json'),
+                    '--markdown', str(tmp_path / 'e.md')]) == 1
+    err = capsys.readouterr().err
+    assert 'no scene with ground truth found' in err
+    assert str(tmp_path / 'ds' / 'copad-ground-truth' / 'val' / 'data') in err
+    assert 'copad-sim' in err and '1 scene(s)' in err
+
+
+def test_main_on_a_root_that_is_not_a_dataset_prints_one_line(tmp_path, capsys):
+    assert ev.main([str(tmp_path), '--json', str(tmp_path / 'e.json'),
+                    '--markdown', str(tmp_path / 'e.md')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('copad-fusion-eval: ') and 'vehicle-trajectories' in err
+    assert 'Traceback' not in err

@@ -73,7 +73,7 @@ def test_matches_and_unmatched_sets():
 
 def test_fused_positions_lie_between_the_sources_and_closer_to_truth():
     sc = _basic_scene()
-    out = fuse_scene(sc)
+    out = fuse_scene(sc, FusionConfig.from_dict({'offline': {'smooth': False}}))   # the filter alone
     f = _rows(out, 'v1')
     hist = f.timestamp < T0 + 4.95
     assert np.all(f.from_side[hist] == 'fused')
@@ -233,3 +233,21 @@ def test_synthetic_scene_fusion_improves_completeness_without_wrong_merges():
         agents_r = set(gt.track_id[gt.road_side_id == r])
         assert agents_v & agents_r
     assert len(m.vehicle_ids) > 10
+
+
+def test_smoothing_keeps_the_last_step_and_never_makes_a_lone_measurement_worse():
+    """Issue 12: at steps only one view saw, the filter alone lagged (fused RMSE worse than that
+    view's raw rows in 7 of 30 copad-sim scenes); the RTS smoother uses the whole history."""
+    sc = _basic_scene()
+    filt = _rows(fuse_scene(sc, FusionConfig.from_dict({'offline': {'smooth': False}})), 'v1')
+    smooth = _rows(fuse_scene(sc), 'v1')
+    hist = smooth.timestamp < T0 + 4.95
+    steps = np.rint((smooth.timestamp[hist] - T0) / 0.1).astype(int)
+    err_s = smooth.position[hist, 0] - (O[0] + 0.5 * steps)
+    err_f = filt.position[hist, 0] - (O[0] + 0.5 * steps)
+    last = np.argmax(steps)
+    np.testing.assert_allclose(smooth.position[hist][last], filt.position[hist][last], atol=1e-9)
+    gap = np.isin(steps, np.arange(10, 20))                  # roadside only (raw error -0.3 m)
+    assert np.all(np.abs(err_s[gap]) < 0.3 - 1e-3)
+    assert np.sqrt(np.mean(err_s[gap] ** 2)) < np.sqrt(np.mean(err_f[gap] ** 2))
+    assert np.all(np.abs(err_s) < 0.3)

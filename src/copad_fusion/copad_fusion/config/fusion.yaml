@@ -22,6 +22,7 @@ copad_fusion:
     offline.include_future: true
     offline.stitch: true
     offline.roadside_id_prefix: inf-
+    offline.smooth: true
     online.max_roadside_age: 0.5
     online.keep_gate_factor: 1.5
     online.max_coast: 2.0
