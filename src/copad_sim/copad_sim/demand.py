@@ -100,7 +100,7 @@ DENSE_DEMAND = NORMAL_DEMAND.scaled(1.8, 2.0)
 #: The realistic profile's demand (rates before each junction's ``demand_scale``).
 REALISTIC_DEMAND = DemandConfig(vehicles_per_h=480.0, bicycles_per_h=90.0,
                                 pedestrians_per_h=150.0, heterogeneous=True,
-                                run_factor=(0.5, 1.4), platoon_amplitude=0.6,
+                                run_factor=(0.6, 1.5), platoon_amplitude=0.6,
                                 kerb_stop_p=0.08, slow_p=0.06, turn_weights=(2.0, 1.2, 1.2))
 REALISTIC_DENSE_DEMAND = REALISTIC_DEMAND.scaled(1.5, 1.8)
 

@@ -97,6 +97,8 @@ class JunctionSpec:
     #: > 0: netconvert's turn speed limit, as a lateral acceleration [m/s^2] (0: its default,
     #: 5.5, which drivers with a speed factor above 1 exceed in tight turns).
     turn_lat_accel: float = 0.0
+    #: > 0: the signal programme's cycle time [s] (0: netconvert's default, 90 s).
+    tls_cycle_s: float = 0.0
 
     @property
     def kind(self) -> str:
@@ -146,7 +148,7 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
     # A signalised cross of two 2-lane roads where right turns on red are legal (as in China).
     'signal4': JunctionSpec(
         name='signal4', map_number=104, offset=(419320.0, 4731240.0), ground_z=18.1,
-        control='traffic_light_right_on_red', speed=13.89,
+        control='traffic_light_right_on_red', speed=13.89, tls_cycle_s=60.0,
         arms=(Arm('E', 0.0, 2, 2, 1.0, midblock_m=55.0), Arm('N', 90.0, 2, 2, 0.7),
               Arm('W', 180.0, 2, 2, 1.0), Arm('S', 270.0, 2, 2, 0.7))),
     # A narrow residential all-way stop: one 3.2 m lane each way, no bike lanes, 30 km/h,
@@ -180,7 +182,7 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
     # A wide arterial (3/3 lanes, 50 km/h) crossed at 75 degrees by a signalised 2/1 side road.
     'widesignal': JunctionSpec(
         name='widesignal', map_number=109, offset=(417980.0, 4731770.0), ground_z=17.2,
-        control='traffic_light_right_on_red', speed=13.89, lane_width=3.5,
+        control='traffic_light_right_on_red', speed=13.89, lane_width=3.5, tls_cycle_s=80.0,
         arms=(Arm('E', 0.0, 3, 3, 1.3), Arm('N', 75.0, 2, 1, 0.5),
               Arm('W', 180.0, 3, 3, 1.3, midblock_m=60.0),
               Arm('S', 255.0, 2, 1, 0.5, curve_deg=-15.0))),
@@ -377,6 +379,8 @@ def build_network(spec: JunctionSpec, folder: str | os.PathLike) -> Path:
            '--seed', '1']
     if spec.roundabout_radius > 0:
         cmd += ['--roundabouts.guess', 'true']
+    if spec.tls_cycle_s > 0:
+        cmd += ['--tls.cycle.time', f'{spec.tls_cycle_s:g}']
     if spec.turn_lat_accel > 0:
         cmd += ['--junctions.limit-turn-speed', f'{spec.turn_lat_accel}']
     if spec.kind != 'signalised' or any(a.midblock_m > 0 for a in spec.arms):
