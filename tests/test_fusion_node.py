@@ -135,3 +135,134 @@ def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
     assert int(diag_values(fusion['diag'])['resets']) >= 1
     assert fusion['iso'].processes.stop(node) == 0
     assert not pid_exists(node.pid)
+
+
+def _set_params(ros_client, node_name, **values):
+    """SetParameters service call; returns the list of SetParametersResult."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    cli = ros_client.node.create_client(SetParameters, f'/{node_name}/set_parameters')
+    assert cli.wait_for_service(timeout_sec=10)
+    params = []
+    for name, v in values.items():
+        pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v) \
+            if isinstance(v, str) else ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                      double_value=float(v))
+        params.append(Parameter(name=name, value=pv))
+    fut = cli.call_async(SetParameters.Request(parameters=params))
+    deadline = time.monotonic() + 10
+    while not fut.done() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert fut.done(), 'set_parameters did not answer'
+    ros_client.node.destroy_client(cli)
+    return fut.result().results
+
+
+def _peak_rss_mb(pid):
+    with open(f'/proc/{pid}/status') as f:
+        for line in f:
+            if line.startswith('VmHWM:'):
+                return int(line.split()[1]) / 1024
+    return float('nan')
+
+
+def _assert_valid_output(msgs):
+    bad = []
+    for m in msgs:
+        for t in m.tracks:
+            nums = [t.position.x, t.position.y, t.position.z, t.heading, t.velocity.x,
+                    t.velocity.y, t.size.x, t.size.y, t.size.z, *t.covariance]
+            c = np.asarray(t.covariance, np.float64).reshape(4, 4)
+            if not np.isfinite(nums).all() or not np.allclose(c, c.T) \
+                    or np.linalg.eigvalsh(c)[0] < -1e-9 * (1 + np.abs(c).max()):
+                bad.append((stamp_of(m), t.id, nums))
+    assert not bad, f'{len(bad)} invalid fused tracks, first: {bad[0]}'
+
+
+def test_parameters_huge_values_and_claimed_lengths(fusion, ros_client):
+    """Issue 12 rows: rate/frame parameters over the network, finite but huge values, a LaneMap
+    and a TrackArray whose sequence length fields claim 2^22 elements."""
+    import struct
+
+    from rclpy.serialization import serialize_message
+
+    from copad_msgs.msg import LaneMap
+    from copad_msgs_py.convert import lanes_to_lane_map
+    from copad_testing.ros import LATCHED_QOS
+    out, veh, road, node = fusion['out'], fusion['veh'], fusion['road'], fusion['node']
+    # 1. parameters over the network: refused with a one-line reason, the node keeps its value
+    for value in (0.0, -1.0, float('nan'), float('inf'), 1e308, 1e-300):
+        (res,) = _set_params(ros_client, 'copad_fusion', max_vehicle_rate_hz=value)
+        assert not res.successful, value
+        assert 'max_vehicle_rate_hz' in res.reason and '[1, 10000] Hz' in res.reason
+        assert '\n' not in res.reason
+    (res,) = _set_params(ros_client, 'copad_fusion', frame_id='')
+    assert not res.successful and 'frame_id' in res.reason and 'non-empty' in res.reason
+    (res,) = _set_params(ros_client, 'copad_fusion', max_vehicle_rate_hz=40.0)
+    assert res.successful
+
+    # 2. finite but huge values on both inputs
+    for k in range(8):
+        v = tracks(k, [1, 2, 3, 4], source=1)
+        r = tracks(k, [501, 502, 503, 504], source=2, dx=0.4)
+        for msg in (v, r):
+            msg.tracks[1].position.x = 1e39
+            msg.tracks[2].velocity.x = 1e308
+            msg.tracks[3].covariance = np.full(16, 1e308)
+        road.publish(r)
+        veh.publish(v)
+        time.sleep(0.1)
+    msgs = out.wait_for(8, timeout=10)
+    _assert_valid_output(msgs)
+    assert any(len(m.tracks) >= 2 for m in msgs)
+
+    # 3. a 4 MiB LaneMap whose lanes length field says 2^22; 4. a TrackArray claiming 2^22 tracks
+    hwm0 = _peak_rss_mb(node.pid)
+    lm = serialize_message(lanes_to_lane_map([], 'hostile'))
+    lm = bytearray(lm[:-4]) + struct.pack('<I', 2**22) + bytes(4 * 2**20)
+    map_pub = ros_client.publisher('/v2x/map', LaneMap, LATCHED_QOS)
+    ros_client.wait_for_subscribers(map_pub, timeout=20)
+    map_pub.publish(bytes(lm))
+    ta = bytearray(serialize_message(tracks(9, [1], source=1)))
+    struct.pack_into('<I', ta, 20, 2**22)
+    veh.publish(bytes(ta) + bytes(2**20))
+    time.sleep(0.5)
+
+    # valid input after all of it: valid fused output again
+    out.clear()
+    for k in range(20, 25):
+        road.publish(tracks(k, [501, 502], source=2, dx=0.4))
+        veh.publish(tracks(k, [1, 2], source=1))
+        time.sleep(0.1)
+    got = out.wait_for(1, timeout=10, predicate=lambda m: stamp_of(m) == T0 + 24 * STEP)
+    _assert_valid_output(got)
+    assert {t.source for t in got[-1].tracks} == {3}                     # fused pairs again
+    assert node.alive(), node.output()
+    values = fusion['diag'].wait_for(1, timeout=5, predicate=lambda m: any(
+        kv.key == 'reason.too_many_tracks' for s in m.status for kv in s.values))
+    values = diag_values(fusion['diag'])
+    assert int(values['reason.position_out_of_range']) >= 8
+    assert int(values['reason.velocity_out_of_range']) + int(values['reason.overspeed']) >= 8
+    assert int(values['reason.bad_covariance']) >= 8
+    assert int(values['reason.parameter_refused']) == 7
+    assert int(values['reason.bad_map']) >= 1 and int(values['reason.too_many_tracks']) >= 1
+    assert int(values.get('reason.output_invalid', 0)) == 0      # the input checks caught all
+    assert _peak_rss_mb(node.pid) - hwm0 < 100                 # was ~1.2 GB for that map
+    log = node.output()
+    assert 'lanes: claims 4194304 elements, at most 100000 allowed' in log
+    assert 'tracks: claims 4194304 elements' in log
+
+
+def test_bad_parameter_at_start_up_is_one_line_without_traceback(ros_isolation):
+    for arg, expect in (('gate.max_distance:=.nan',
+                         'parameter gate.max_distance = nan refused: must be a finite number in '
+                         '(0, 1000] m'),
+                        ('max_vehicle_rate_hz:=1e-300', 'max_vehicle_rate_hz'),
+                        ("frame_id:=''", 'frame_id'),
+                        ('caps.max_tracks_per_frame:=0', 'caps.max_tracks_per_frame')):
+        p = ros_isolation.processes.start('bad_' + arg.split(':')[0],
+                                          ['copad-fusion-node', '--ros-args', '-p', arg])
+        assert p.popen.wait(30) == 2, p.output()
+        text = p.output().strip()
+        assert 'Traceback' not in text and expect in text, text
+        assert len(text.splitlines()) == 1, text

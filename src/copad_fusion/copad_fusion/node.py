@@ -140,7 +140,8 @@ class FusionNode(Node):
         self.counts = dict(vehicle_frames=0, roadside_frames=0, fused_frames=0,
                            dropped_messages=0, dropped_tracks=0, repaired_tracks=0,
                            rate_limited=0, resets=0, truncated=0)
-        self.reasons: dict[str, int] = {}
+        self.reasons: dict[str, int] = {}           # keys: a fixed set of reason names
+        self._logged: dict[str, float] = {}
         self.last_problem = ''
         self.rates = {'vehicle': RateMeter(), 'roadside': RateMeter()}
         self.latency = LatencyStats()
@@ -196,9 +197,14 @@ class FusionNode(Node):
 
     # ----------------------------------------------------------------- inputs
     def _problem(self, text: str, reason: str) -> None:
+        """Count ``reason``, keep ``text`` for /diagnostics and log it (at most once per 2 s per
+        reason: a flood of one problem does not hide another)."""
         self.last_problem = text
         self.reasons[reason] = self.reasons.get(reason, 0) + 1
-        self.get_logger().warn(text, throttle_duration_sec=2.0)
+        now = time.monotonic()
+        if now - self._logged.get(reason, -1e9) >= 2.0:
+            self._logged[reason] = now
+            self.get_logger().warn(text)
 
     def _admit(self, a: TrackArrays, source: str) -> list[TrackArrays]:
         """Frames to process now (a far-future frame is held until the next confirms it)."""
