@@ -8,11 +8,14 @@ type for constant-velocity FDE), to compare simulated traffic with real traffic.
 Each ROOT is read from ``ROOT/copad-ground-truth/<split>/data/*.csv`` when that folder exists
 (noise-free synthesized truth), else from the cooperative view. Definitions (10 Hz rows):
 
-- speed, acceleration, jerk from the positions by finite differences (central for velocity, then
-  forward), so the script measures every set the same way whatever its velocity columns hold;
-  longitudinal / lateral acceleration are the components along / across the direction of motion;
-  jerk is the magnitude of the derivative of the acceleration vector; yaw rate is the derivative of
-  ``theta``. All of these only at *moving* steps (speed > 0.5 m/s at the step and its neighbours).
+- speed, acceleration and jerk from the positions by repeated central differences (each over
+  0.2 s), the same for every set whatever its velocity columns hold (the legacy generator's
+  velocity column is SUMO's unsmoothed speed along the smoothed heading, the realistic one's the
+  smoothed path's). Positions are rounded to mm, which leaves a noise floor of about 0.05 m/s2
+  in acceleration and 0.3 m/s3 in jerk. Longitudinal / lateral acceleration are the components
+  along / across the direction of motion; jerk is the magnitude of the derivative of the
+  acceleration vector; yaw rate is the central derivative of ``theta``. All of these only at
+  *moving* steps (speed > 0.5 m/s).
 - stop durations: runs of consecutive steps at speed < 0.2 m/s (clipped by the 10 s window).
 - per agent present at step 49 (the last history step) and at step 99: *stationary over the
   future* when its path over steps 49-99 is shorter than 0.5 m; *turning* when it moves at least
@@ -106,20 +109,19 @@ def track_stats(valid, xy, th, acc: dict) -> None:
     p = xy[idx]
     v = np.gradient(p, DT, axis=0)
     speed = np.linalg.norm(v, axis=1)
-    a = np.diff(v, axis=0) / DT                      # between steps i, i+1
-    jerk = np.linalg.norm(np.diff(a, axis=0), axis=1) / DT
-    yaw = _wrap(np.diff(th[idx])) / DT
+    a = np.gradient(v, DT, axis=0)
+    jerk = np.linalg.norm(np.gradient(a, DT, axis=0), axis=1)
+    yaw = _wrap(np.gradient(np.unwrap(th[idx]), DT))
     moving = speed > MOVING_MPS
-    mv2 = moving[:-1] & moving[1:]
-    u = v[:-1] / np.maximum(speed[:-1, None], 1e-9)
+    u = v / np.maximum(speed[:, None], 1e-9)
     lon = (a * u).sum(axis=1)
     lat = a[:, 1] * u[:, 0] - a[:, 0] * u[:, 1]
     acc['speed'] += speed[moving].tolist()
-    acc['abs_accel'] += np.linalg.norm(a, axis=1)[mv2].tolist()
-    acc['lon_accel'] += lon[mv2].tolist()
-    acc['lat_accel'] += lat[mv2].tolist()
-    acc['jerk'] += jerk[mv2[:-1] & moving[2:]].tolist()
-    acc['abs_yaw_rate'] += np.abs(yaw[mv2]).tolist()
+    acc['abs_accel'] += np.linalg.norm(a, axis=1)[moving].tolist()
+    acc['lon_accel'] += lon[moving].tolist()
+    acc['lat_accel'] += lat[moving].tolist()
+    acc['jerk'] += jerk[moving].tolist()
+    acc['abs_yaw_rate'] += np.abs(yaw[moving]).tolist()
     acc['stop_s'] += [n * DT for n in _runs(speed < STOPPED_MPS)]
     acc['agents'] += 1
     path = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
@@ -145,20 +147,39 @@ def _new_acc() -> dict:
     return acc
 
 
-def collect(root: Path, split: str, max_scenes: int) -> dict:
-    """{'class': {class: acc}, 'kind': {(junction kind, class): acc}, 'scenes': n, 'kinds': {..}}"""
+def junction_centre(intersect_id: str) -> np.ndarray | None:
+    """The junction centre in the dataset frame of a copad-sim junction (None otherwise)."""
+    try:
+        from copad_sim.junctions import JUNCTIONS
+    except ImportError:
+        return None
+    name = intersect_id.split('#')[0]
+    spec = JUNCTIONS.get(name[4:] if name.startswith('sim-') else name)
+    return None if spec is None else np.asarray(spec.offset, dtype=np.float64)
+
+
+def collect(root: Path, split: str, max_scenes: int, near_m: float = 50.0) -> dict:
+    """{'class': {class: acc}, 'near': {class: acc} (agents within ``near_m`` of the junction
+    centre at their first step at or after the last history step), 'kind': {(junction kind,
+    class): acc}, 'scenes': n, 'kinds': {kind: scenes}}"""
     by_class = {c: _new_acc() for c in CLASSES.values()}
+    near = {c: _new_acc() for c in CLASSES.values()}
     by_kind: dict[tuple[str, str], dict] = {}
     kinds: dict[str, int] = {}
     files = scene_files(root, split, max_scenes)
     for f in files:
         iid, tracks = read_tracks(f)
         kind = junction_kind(iid)
+        centre = junction_centre(iid)
         kinds[kind] = kinds.get(kind, 0) + 1
         for cls, valid, xy, th in tracks.values():
             track_stats(valid, xy, th, by_class[cls])
             track_stats(valid, xy, th, by_kind.setdefault((kind, cls), _new_acc()))
-    return {'class': by_class, 'kind': by_kind, 'scenes': len(files), 'kinds': kinds}
+            at = np.nonzero(valid[H:])[0]
+            if centre is not None and len(at) and np.linalg.norm(xy[H + at[0]] - centre) < near_m:
+                track_stats(valid, xy, th, near[cls])
+    return {'class': by_class, 'near': near, 'scenes': len(files), 'kinds': kinds,
+            'kind': by_kind}
 
 
 def _q(x, q):
@@ -186,14 +207,14 @@ def _f(x, nd=2):
     return 'n/a' if x != x else f'{x:.{nd}f}'
 
 
-def markdown(results: dict[str, dict]) -> str:
+def markdown(results: dict[str, dict], group: str = 'class') -> str:
     lines = ['| set, class | agents | speed p50/p90 [m/s] | abs accel p50/p90 [m/s2] | '
              'abs lon accel p50/p90 | abs lat accel p50/p90 | jerk p50/p90 [m/s3] | '
              'abs yaw rate p50/p90 [rad/s] | stops (n), duration p50/p90 [s] | '
              'turning > 30 deg in 10 s / in the 5 s future | stationary over the future | '
              'CV FDE at 5 s p50/p90 [m] |', '|' + '---|' * 12]
     for name, res in results.items():
-        for cls, acc in res['class'].items():
+        for cls, acc in res[group].items():
             s = summary(acc)
             if not s['agents']:
                 continue
@@ -204,6 +225,8 @@ def markdown(results: dict[str, dict]) -> str:
                 f'{pq("abs_yaw_rate")} | ({s["stops"]}) {pq("stop_s")} | '
                 f'{100 * s["turning_10s"]:.0f} % / {100 * s["turning_5s_future"]:.0f} % | '
                 f'{100 * s["stationary_future"]:.0f} % | {pq("cv_fde")} |')
+    if group != 'class':
+        return '\n'.join(lines) + '\n'
     lines += ['', '| set | junction type | scenes | class | agents with a full future | '
               'stationary | CV FDE at 5 s p50/p90 [m] |', '|' + '---|' * 7]
     for name, res in results.items():
@@ -278,9 +301,12 @@ def main(argv=None) -> int:
         ap.error('--names needs one name per root')
     results = {n: collect(r, args.split, args.max_scenes) for n, r in zip(names, args.roots)}
     sys.stdout.write(markdown(results))
+    sys.stdout.write('\nAgents within 50 m of the junction centre at the last history step:\n\n')
+    sys.stdout.write(markdown(results, 'near'))
     if args.json:
         obj = {n: {'scenes': r['scenes'], 'kinds': r['kinds'],
                    'class': {c: summary(a) for c, a in r['class'].items()},
+                   'near': {c: summary(a) for c, a in r['near'].items()},
                    'kind': {f'{k}/{c}': summary(a) for (k, c), a in r['kind'].items()}}
                for n, r in results.items()}
         args.json.write_text(json.dumps(obj, indent=1) + '\n')
