@@ -99,6 +99,9 @@ class JunctionSpec:
     turn_lat_accel: float = 0.0
     #: > 0: the signal programme's cycle time [s] (0: netconvert's default, 90 s).
     tls_cycle_s: float = 0.0
+    #: netconvert's signal layout ('' = its default, 'opposites'); 'incoming' gives each approach
+    #: a phase of its own.
+    tls_layout: str = ''
 
     @property
     def kind(self) -> str:
@@ -167,7 +170,9 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
     # A five-leg signalised junction (netconvert's default programme for five approaches).
     'signal5': JunctionSpec(
         name='signal5', map_number=107, offset=(418450.0, 4730420.0), ground_z=17.5,
-        control='traffic_light_right_on_red', speed=13.89, demand_scale=0.7,
+        # No right turns on red here: with five legs two of them would have to yield to each
+        # other (netconvert warns of a mutual conflict, and SUMO lets them collide).
+        control='traffic_light', speed=13.89, demand_scale=0.7,
         arms=(Arm('E', 0.0, 2, 2, 1.0), Arm('NE', 70.0, 1, 1, 0.5),
               Arm('NW', 135.0, 2, 2, 0.8), Arm('W', 200.0, 2, 2, 1.0),
               Arm('S', 280.0, 1, 1, 0.6, curve_deg=15.0))),
@@ -379,6 +384,8 @@ def build_network(spec: JunctionSpec, folder: str | os.PathLike) -> Path:
            '--seed', '1']
     if spec.roundabout_radius > 0:
         cmd += ['--roundabouts.guess', 'true']
+    if spec.tls_layout:
+        cmd += ['--tls.layout', spec.tls_layout]
     if spec.tls_cycle_s > 0:
         cmd += ['--tls.cycle.time', f'{spec.tls_cycle_s:g}']
     if spec.turn_lat_accel > 0:
