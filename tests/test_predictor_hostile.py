@@ -118,7 +118,9 @@ def set_param(ros_client, name, value):
     from rcl_interfaces.srv import SetParameters
     cli = ros_client.node.create_client(SetParameters, '/copad_predictor/set_parameters')
     assert cli.wait_for_service(timeout_sec=20)
-    pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+    pv = (ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+          if isinstance(value, str) else
+          ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value)))
     fut = cli.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
     deadline = time.monotonic() + 20
     while not fut.done() and time.monotonic() < deadline:
@@ -137,10 +139,12 @@ def test_predict_rate_over_the_network_refused_and_node_keeps_predicting(ros_iso
         assert not r.successful, bad
         assert 'predict_rate_hz' in r.reason and ('0 or [0.1, 100]' in r.reason
                                                   or 'range' in r.reason), r.reason
+    r = set_param(ros_client, 'frame_id', '')
+    assert not r.successful and "parameter frame_id='': must not be empty" in r.reason, r.reason
     assert set_param(ros_client, 'predict_rate_hz', 20.0).successful
     valid_after(t, straight_line_frames(8, [1, 2], source=3), [1, 2])
     v = diag_values(t)
-    assert int(v['refused_parameters']) >= 2 and int(v['worker_restarts']) == 0
+    assert int(v['refused_parameters']) >= 3 and int(v['worker_restarts']) == 0
     assert node.alive()
     assert ros_isolation.processes.stop(node) == 0
 

@@ -65,3 +65,18 @@ def test_checkpoint_mismatch_names_fields(tiny, tmp_path):
     torch.save(dict(ckpt, code_version={'package': '0', 'model_format': -1}), tmp_path / 'f.pt')
     with pytest.raises(ConfigMismatchError, match='model_format'):
         load_model(tmp_path / 'f.pt')
+
+
+def test_config_stored_as_plain_json_values(tiny):
+    """The stored config is generic over CoPADConfig's fields: dataclass -> plain values -> JSON
+    -> the same config (what the shipping format writes)."""
+    import dataclasses
+    import json
+
+    from copad_predictor.checkpoint import config_from_dict, config_to_dict
+    cfg = tiny(fusion='ia', fusion_config={'gate': {'max_distance': 3.0}})
+    d = config_to_dict(cfg)
+    assert set(d) == {f.name for f in dataclasses.fields(CoPADConfig)}
+    assert config_from_dict(json.loads(json.dumps(d))) == cfg
+    with pytest.raises(ConfigMismatchError, match='not a mapping'):
+        config_from_dict([1, 2], 'x.pt')
