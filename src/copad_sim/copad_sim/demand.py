@@ -333,8 +333,11 @@ def routes_xml(spec: JunctionSpec, departures: list[Departure],
         if d.kind == 'pedestrian':
             lines.append(f'  <person id="p{npp}" type="{vtype}" depart="{d.depart:.1f}" '
                          f'departPos="{d.depart_pos:.2f}">')
+            # An exit edge cut by a mid-block crossing is shorter than the arm.
+            arrival = min(d.arrival_pos,
+                          spec.arm_length - spec.roundabout_radius - dst.midblock_m - 15.0)
             lines.append(f'    <walk from={quoteattr(src.in_edge)} to={quoteattr(dst.out_edge)} '
-                         f'arrivalPos="{d.arrival_pos:.2f}"/>')
+                         f'arrivalPos="{arrival:.2f}"/>')
             lines.append('  </person>')
             npp += 1
         else:
