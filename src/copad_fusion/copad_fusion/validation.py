@@ -215,7 +215,9 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
             ev = np.linalg.eigvalsh(cs)
             good[g] = ev[:, 0] >= -1e-9 * (1.0 + ev[:, -1])
         good |= ~known
-        b.covariance = np.where(good[:, None, None], 0.5 * c + 0.5 * ct, 0.0)
+        out_c = np.zeros_like(c)
+        out_c[good] = 0.5 * c[good] + 0.5 * ct[good]                     # finite rows only
+        b.covariance = out_c
         count('bad_covariance', ~good)
     if bad_v is not None:           # velocity unknown: keep position noise, huge velocity variance
         count('nonfinite_velocity', bad_v & ~fin)

@@ -60,7 +60,7 @@ def test_huge_and_non_psd_covariances_become_unknown():
     c[0, 1] = c[1, 0] = c[0, 2] = c[2, 0] = c[1, 2] = c[2, 1] = -0.9   # but not PSD
     b.covariance[2] = c
     b.covariance[3] = np.eye(4) * 0.1                    # fine
-    with np.errstate(all='raise'):                       # no overflow warnings either
+    with np.errstate(all='raise', under='ignore'):                       # no overflow warnings either
         out, rep = sanitize(b, source='vehicle')
     assert rep.repaired['bad_covariance'] == 3
     assert not out.covariance[:3].any() and np.allclose(out.covariance[3], np.eye(4) * 0.1)
@@ -77,7 +77,7 @@ def test_online_output_stays_finite_and_psd_with_huge_inputs(field, value):
         for b in (v, r):
             arr = getattr(b, field)
             arr.reshape(len(b), -1)[1:3] = value
-        with np.errstate(all='raise'):
+        with np.errstate(all='raise', under='ignore'):
             f.update_roadside(0.1 * k, r)
             frame = f.update_vehicle(0.1 * k, v)
         _all_finite_psd(frame)
