@@ -8,6 +8,8 @@ to scene (ABCD, BCDA, ...), so load changes on a shared machine hit all methods 
 
 - ``fast``: ``read_scene(..., fast=True)`` as ``copad-fuse`` reads a scene (vehicle and
   infrastructure views + map; ``--full``: every file of the scene);
+- ``default``: ``fast=None``, what callers get (the slow path for files under
+  ``reader.FAST_MIN_BYTES``);
 - ``slow``: the same with the csv-module parser (``fast=False``);
 - ``before``: the same call on another copy of the package, importable as
   ``copad_dataset_before`` from ``--before DIR`` (e.g. the reader of an older commit:
@@ -42,6 +44,7 @@ def _methods(root, split, full: bool, before_dir: str | None):
     views = ('vehicle', 'infrastructure', 'cooperative') if full else ('vehicle', 'infrastructure')
     methods = {
         'fast': lambda sid: read_scene(root, split, sid, fast=True, **kw),
+        'default': lambda sid: read_scene(root, split, sid, **kw),
         'slow': lambda sid: read_scene(root, split, sid, fast=False, **kw),
     }
     if before_dir:

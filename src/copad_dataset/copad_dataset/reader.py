@@ -24,6 +24,7 @@ import codecs
 import csv
 import io
 import json
+import os
 import re
 from collections import Counter
 from dataclasses import dataclass, field
@@ -81,6 +82,21 @@ class _NotFast(Exception):
 _FAST_DECLINE = (b'"',)
 #: Set to False to read every file with the slow path (tests, benchmarks).
 FAST_PATH = _pd is not None
+#: With ``fast=None`` (the default) files smaller than this [bytes] take the slow path directly:
+#: below ~300 rows the csv module is quicker than pandas' fixed cost per call (measured
+#: crossover 200-400 rows, 26-53 KB). ``fast=True`` forces the fast path at any size.
+FAST_MIN_BYTES = 32 * 1024
+
+
+def _use_fast(path, fast: bool | None) -> bool:
+    if fast is not None:
+        return bool(fast) and _pd is not None
+    if not FAST_PATH:
+        return False
+    try:
+        return os.stat(path).st_size >= FAST_MIN_BYTES
+    except OSError:
+        return False
 #: Files read per path in this process: 'fast' (accepted by the fast path), 'declined' (not
 #: parsed by it: quoting, spaces, blank lines, header or field-count mismatch...), 'reparsed'
 #: (parsed, but a check found a problem: read again with the slow path for the exact error).
@@ -304,8 +320,9 @@ def load_view(path: str | PathLike, *, cooperative: bool | None = None, strict: 
             None: decided by the header (cooperative when any cooperative column is present).
         strict: conflicting duplicate (id, timestamp) rows are an error instead of a repair.
         fix_headings: run :func:`unflip_headings` (roadside headings flipped by pi).
-        fast: try pandas' C parser first (None: :data:`FAST_PATH`); the result, the repairs and
-            the errors are the same either way (see the module docstring).
+        fast: True: try pandas' C parser first; False: the csv module only; None: the fast path
+            when :data:`FAST_PATH` and the file has at least :data:`FAST_MIN_BYTES`. The result,
+            the repairs and the errors are the same either way (see the module docstring).
 
     Returns a :class:`ViewFile` whose tracks are sorted by (timestamp, id), one row per
     (id, timestamp), on the 0.1 s grid, with finite velocities.
@@ -314,9 +331,7 @@ def load_view(path: str | PathLike, *, cooperative: bool | None = None, strict: 
     if cooperative is None:
         cooperative = _header_is_cooperative(path)
     expected = COOP_COLUMNS if cooperative else VIEW_COLUMNS
-    if fast is None:
-        fast = FAST_PATH
-    if fast:
+    if _use_fast(path, fast):
         table = _read_table_fast(path, expected, _FLOAT_VIEW_COLUMNS + ('v_x', 'v_y'),
                                  missing_ok=('v_x', 'v_y'))
         if table is None:
@@ -646,7 +661,7 @@ def read_traffic_lights(path: str | PathLike, report: RepairReport | None = None
                         fast: bool | None = None) -> TrafficLights:
     """Read one traffic-light CSV (rows sorted by timestamp; a header-only file gives no rows).
     ``fast``: as for :func:`load_view`."""
-    if FAST_PATH if fast is None else fast:
+    if _use_fast(path, fast):
         table = _read_table_fast(str(path), LIGHT_COLUMNS, _FLOAT_LIGHT_COLUMNS)
         if table is None:
             PATH_COUNTS['declined'] += 1
