@@ -33,7 +33,7 @@ from .demand import (DENSE_DEMAND, NORMAL_DEMAND, REALISTIC_DEMAND, REALISTIC_DE
 from .junctions import PROFILES, build_network, get_junction
 from .map_export import MapExport, export_map, write_scene
 from .scenes import SceneConfig, build_scene
-from .simulate import STEP_S, run_simulation
+from .simulate import REALISTIC_SUMO_OPTIONS, STEP_S, run_simulation
 
 SPLITS = ('train', 'val')
 _SPLIT_CODE = {'train': 1, 'val': 2}
@@ -115,7 +115,8 @@ def simulate_run(task: RunTask, cfg: GenerateConfig) -> list[Scene]:
                               cfg.demand)
         record = run_simulation(net, routes, n_steps, sumo_seed,
                                 pad_ends=cfg.profile != 'legacy',
-                                speed_wander=cfg.profile != 'legacy')
+                                speed_wander=cfg.profile != 'legacy',
+                                extra=REALISTIC_SUMO_OPTIONS if cfg.profile != 'legacy' else ())
     run_tenth = (BASE_TIME_S + _SPLIT_CODE[task.split] * 10_000_000 + task.run_index * 3600) * 10
     scenes = []
     for w in range(task.n_windows):

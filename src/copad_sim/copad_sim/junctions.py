@@ -172,7 +172,7 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
         name='signal5', map_number=107, offset=(418450.0, 4730420.0), ground_z=17.5,
         # No right turns on red here: with five legs two of them would have to yield to each
         # other (netconvert warns of a mutual conflict, and SUMO lets them collide).
-        control='traffic_light', speed=13.89, demand_scale=0.7,
+        control='traffic_light', speed=13.89, demand_scale=0.35,
         arms=(Arm('E', 0.0, 2, 2, 1.0), Arm('NE', 70.0, 1, 1, 0.5),
               Arm('NW', 135.0, 2, 2, 0.8), Arm('W', 200.0, 2, 2, 1.0),
               Arm('S', 280.0, 1, 1, 0.6, curve_deg=15.0))),
@@ -194,7 +194,7 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
     # An unsignalised priority junction: the minor roads (narrow, curved) yield without a stop.
     'yield4': JunctionSpec(
         name='yield4', map_number=110, offset=(420870.0, 4732380.0), ground_z=19.0,
-        control='priority', speed=11.11, lane_width=3.25, demand_scale=0.9,
+        control='priority', speed=11.11, lane_width=3.25, demand_scale=0.4,
         arms=(Arm('E', 0.0, 1, 1, 1.2, midblock_m=45.0),
               Arm('N', 85.0, 1, 1, 0.5, curve_deg=25.0),
               Arm('W', 180.0, 1, 1, 1.2), Arm('S', 265.0, 1, 1, 0.5, curve_deg=-20.0))),

@@ -59,8 +59,15 @@ class SimRecord:
         return STEP_S * (np.arange(self.n_steps) + 1)
 
 
+#: Extra SUMO options of the realistic profile. Unsignalised junctions with no teleporting can
+#: deadlock (two minor-road left turns and a main-road vehicle each waiting for another, for
+#: minutes): drivers grow impatient after 30 s of waiting (accepting smaller gaps, which makes
+#: foes brake), and a vehicle standing in a junction for 10 s is no longer waited for.
+REALISTIC_SUMO_OPTIONS = ('--time-to-impatience', '30', '--ignore-junction-blocker', '10')
+
+
 def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float,
-                 seed: int) -> list[str]:
+                 seed: int, extra: tuple[str, ...] = ()) -> list[str]:
     """The SUMO command line of a run (libsumo takes the same arguments as the binary)."""
     return [sumo_bin('sumo'), '--net-file', str(net), '--route-files', str(routes),
             '--step-length', f'{STEP_S}', '--begin', '0', '--end', f'{end_s:.1f}',
@@ -71,22 +78,23 @@ def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float
             # Continuous lane changes over 3 s, not SUMO's instantaneous jump to the next lane.
             '--lanechange.duration', '3',
             '--pedestrian.model', PED_MODEL, '--ignore-route-errors', 'true',
-            '--xml-validation', 'never']
+            '--xml-validation', 'never', *extra]
 
 
 def run_simulation(net: str | os.PathLike, routes: str | os.PathLike, n_steps: int,
-                   seed: int, pad_ends: bool = False, speed_wander: bool = False) -> SimRecord:
+                   seed: int, pad_ends: bool = False, speed_wander: bool = False,
+                   extra: tuple[str, ...] = ()) -> SimRecord:
     """Simulate ``n_steps`` steps of 0.1 s and record all agents and lights.
 
     Deterministic: the same files and seed give the same record. ``pad_ends``: smooth the first
     and last steps of each track as much as the rest (see :mod:`copad_sim.smoothing`; off in the
     legacy profile, which keeps its old output). ``speed_wander``: every vehicle's and cyclist's
-    desired speed drifts (see :func:`_wander`).
+    desired speed drifts (see :func:`_wander`). ``extra``: more SUMO options.
     """
     import libsumo as ls  # imported lazily: only the simulation needs it
 
     os.environ.setdefault('SUMO_HOME', str(Path(sumo_bin('sumo')).parent.parent))
-    ls.start(sumo_command(net, routes, (n_steps + 1) * STEP_S, seed))
+    ls.start(sumo_command(net, routes, (n_steps + 1) * STEP_S, seed, extra))
     try:
         return _record(ls, n_steps, pad_ends, seed if speed_wander else None)
     finally:
