@@ -56,9 +56,11 @@ def _reprs(values: list[float]) -> list[str]:
     return texts
 
 
-def _float_column(values: np.ndarray) -> list[str]:
+def _float_column(values: np.ndarray, repeats: bool = True) -> list[str]:
+    """Texts of a float column; ``repeats=False`` for columns whose values are mostly distinct
+    (x, y, heading, velocity): no lookup attempted."""
     v = np.ascontiguousarray(values, dtype=np.float64)
-    if len(v) >= 64:
+    if repeats and len(v) >= 64:
         uniq, inverse = np.unique(v.view(np.int64), return_inverse=True)
         if len(uniq) <= 0.7 * len(v):    # repeated values (sizes, z): format each once
             return np.array(_reprs(uniq.view(np.float64).tolist()), dtype=object)[inverse].tolist()
@@ -183,15 +185,15 @@ def view_csv_text(view: ViewTracks, *, city: str, intersect_id: str,
         _str_column(view.obj_type),
         _str_column(view.sub_type),
         _str_column(view.tag),
-        _float_column(view.position[:, 0]),
-        _float_column(view.position[:, 1]),
+        _float_column(view.position[:, 0], repeats=False),
+        _float_column(view.position[:, 1], repeats=False),
         _float_column(view.position[:, 2]),
         _float_column(view.size[:, 0]),
         _float_column(view.size[:, 1]),
         _float_column(view.size[:, 2]),
         _float_column(view.heading),
-        _float_column(view.velocity[:, 0]),
-        _float_column(view.velocity[:, 1]),
+        _float_column(view.velocity[:, 0], repeats=False),
+        _float_column(view.velocity[:, 1], repeats=False),
         [intersect_id] * r,
     ]
     header = VIEW_COLUMNS
