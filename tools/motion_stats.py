@@ -136,12 +136,15 @@ def track_stats(valid, xy, th, acc: dict) -> None:
             acc['turn5_n'] += 1
             acc['turn5'] += int(abs(_wrap(th[T - 1] - th[H])) > math.radians(30))
         vel = (xy[H] - xy[H - 1]) / DT
-        acc['cv_fde'] += [float(np.linalg.norm(xy[H] + vel * (T - 1 - H) * DT - xy[T - 1]))]
+        fde = float(np.linalg.norm(xy[H] + vel * (T - 1 - H) * DT - xy[T - 1]))
+        acc['cv_fde'].append(fde)
+        if np.linalg.norm(vel) > MOVING_MPS:
+            acc['cv_fde_moving'].append(fde)
 
 
 def _new_acc() -> dict:
     acc = {k: [] for k in ('speed', 'abs_accel', 'lon_accel', 'lat_accel', 'jerk',
-                           'abs_yaw_rate', 'stop_s', 'cv_fde')}
+                           'abs_yaw_rate', 'stop_s', 'cv_fde', 'cv_fde_moving')}
     acc.update({k: 0 for k in ('agents', 'turn10', 'turn10_n', 'turn5', 'turn5_n', 'future_n',
                                'stationary')})
     return acc
@@ -188,7 +191,7 @@ def _q(x, q):
 
 def summary(acc: dict) -> dict:
     s = {'agents': acc['agents'], 'moving_steps': len(acc['speed'])}
-    for k in ('speed', 'abs_accel', 'jerk', 'abs_yaw_rate', 'stop_s', 'cv_fde'):
+    for k in ('speed', 'abs_accel', 'jerk', 'abs_yaw_rate', 'stop_s', 'cv_fde', 'cv_fde_moving'):
         s[k] = {'p50': _q(acc[k], 50), 'p90': _q(acc[k], 90)}
     for k in ('lon_accel', 'lat_accel'):
         x = np.abs(acc[k])
@@ -212,7 +215,7 @@ def markdown(results: dict[str, dict], group: str = 'class') -> str:
              'abs lon accel p50/p90 | abs lat accel p50/p90 | jerk p50/p90 [m/s3] | '
              'abs yaw rate p50/p90 [rad/s] | stops (n), duration p50/p90 [s] | '
              'turning > 30 deg in 10 s / in the 5 s future | stationary over the future | '
-             'CV FDE at 5 s p50/p90 [m] |', '|' + '---|' * 12]
+             'CV FDE at 5 s p50/p90 [m] | CV FDE, moving at step 49 |', '|' + '---|' * 13]
     for name, res in results.items():
         for cls, acc in res[group].items():
             s = summary(acc)
@@ -224,11 +227,12 @@ def markdown(results: dict[str, dict], group: str = 'class') -> str:
                 f'{pq("abs_lon_accel")} | {pq("abs_lat_accel")} | {pq("jerk")} | '
                 f'{pq("abs_yaw_rate")} | ({s["stops"]}) {pq("stop_s")} | '
                 f'{100 * s["turning_10s"]:.0f} % / {100 * s["turning_5s_future"]:.0f} % | '
-                f'{100 * s["stationary_future"]:.0f} % | {pq("cv_fde")} |')
+                f'{100 * s["stationary_future"]:.0f} % | {pq("cv_fde")} | {pq("cv_fde_moving")} |')
     if group != 'class':
         return '\n'.join(lines) + '\n'
     lines += ['', '| set | junction type | scenes | class | agents with a full future | '
-              'stationary | CV FDE at 5 s p50/p90 [m] |', '|' + '---|' * 7]
+              'stationary | CV FDE at 5 s p50/p90 [m] | CV FDE, moving at step 49 |',
+              '|' + '---|' * 8]
     for name, res in results.items():
         for (kind, cls), acc in sorted(res['kind'].items()):
             s = summary(acc)
@@ -236,7 +240,8 @@ def markdown(results: dict[str, dict], group: str = 'class') -> str:
                 continue
             lines.append(f'| {name} | {kind} | {res["kinds"].get(kind, 0)} | {cls} | '
                          f'{s["future_agents"]} | {100 * s["stationary_future"]:.0f} % | '
-                         f'{_f(s["cv_fde"]["p50"])} / {_f(s["cv_fde"]["p90"])} |')
+                         f'{_f(s["cv_fde"]["p50"])} / {_f(s["cv_fde"]["p90"])} | '
+                         f'{_f(s["cv_fde_moving"]["p50"])} / {_f(s["cv_fde_moving"]["p90"])} |')
     return '\n'.join(lines) + '\n'
 
 
@@ -246,6 +251,12 @@ PLOTS = (('speed', 'speed [m/s]', (0, 18)), ('lon_accel', 'longitudinal accelera
          ('abs_yaw_rate', 'abs yaw rate [rad/s]', (0, 1.0)), ('stop_s', 'stop duration [s]',
                                                                (0, 10)),
          ('cv_fde', 'constant-velocity FDE at 5 s [m]', (0, 40)))
+
+
+#: Axis ranges that differ by class.
+CLASS_RANGES = {('pedestrians', 'speed'): (0, 3), ('pedestrians', 'cv_fde'): (0, 8),
+                ('pedestrians', 'lon_accel'): (-2, 2), ('pedestrians', 'lat_accel'): (-2, 2),
+                ('cyclists', 'speed'): (0, 8), ('cyclists', 'cv_fde'): (0, 25)}
 
 
 def plot(results: dict[str, dict], folder: Path) -> list[Path]:
@@ -258,6 +269,7 @@ def plot(results: dict[str, dict], folder: Path) -> list[Path]:
     for cls in CLASSES.values():
         fig, axes = plt.subplots(2, 4, figsize=(16, 7))
         for ax, (key, label, rng) in zip(axes.flat, PLOTS):
+            rng = CLASS_RANGES.get((cls, key), rng)
             for name, res in results.items():
                 x = np.clip(np.asarray(res['class'][cls][key]), *rng)
                 if len(x):
