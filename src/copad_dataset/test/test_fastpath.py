@@ -162,6 +162,10 @@ VARIANTS = {
     'tab_in_id': lambda L: _cell(L, 3, 'id', '\t201'),
     'space_in_tag': lambda L: _cell(L, 3, 'tag', 'AV '),
     'blank_lines_at_end': lambda L: L + ['', ''],
+    'nul_byte': lambda L: _cell(L, 3, 'tag', 'A\x00V'),
+    'cr_only_line_ends': 'cr-only',
+    'unicode_ids': lambda L: [L[0]] + [_cell([L[0], x], 2, 'id', 'Fahrzeug-' + x.split(',')[2] + '-ü')[1]
+                                       for x in L[1:]],
     'not_utf8': None,    # bytes, see below
     'no_trailing_newline': 'no-newline',
 }
@@ -177,6 +181,8 @@ def test_variant_same_on_both_paths(tmp_path, name, strict):
         p.write_bytes(BASE.read_bytes().replace(b'PEK', b'P\xffK', 1))
     elif edit == 'no-newline':
         p.write_text('\n'.join(lines), encoding='utf-8')
+    elif edit == 'cr-only':
+        p.write_text('\r'.join(lines) + '\r', encoding='utf-8', newline='')
     else:
         p.write_text('\n'.join(edit(list(lines))) + '\n', encoding='utf-8', newline='')
     _both_view(p, strict=strict)
