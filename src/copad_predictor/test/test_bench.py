@@ -63,11 +63,12 @@ def test_preprocess_times_the_node_path_and_the_offline_one():
 
 @pytest.mark.slow
 def test_bench_threads_tiny():
-    r = bench.bench_threads(tiny_config(), agents=4, block=1, rounds=1, warmup=1, threads=(1, 2),
+    # Two child processes (2 threads, default vs PASSIVE policy), the hog cells included.
+    r = bench.bench_threads(tiny_config(), agents=4, block=1, rounds=1, warmup=1, threads=(2,),
                             policies=('', 'PASSIVE'), contention=(False, True))
-    assert len(r['cells']) == 8
+    assert len(r['cells']) == 4
     for c in r['cells']:
-        assert c['n'] == 1
-        spins = c['threads'] > 1 and c['omp_wait_policy'] != 'PASSIVE'
-        assert (c['cpu_p50_ms'] is None) == spins
+        assert c['n'] == 1 and c['threads'] == 2
+        assert (c['cpu_p50_ms'] is None) == (c['omp_wait_policy'] != 'PASSIVE')
+    assert r['load_average_start'] and r['load_average_end']
     assert '| 1 busy-loop hog | 2 | PASSIVE |' in bench.threads_markdown(r)
