@@ -323,8 +323,9 @@ def time_model_work(forecasters, agents: int = 64, frames: int = 30, warmup: int
     the same synthetic stream (:func:`live_stream`, ``agents`` agents, ~200 lane vectors): 50
     frames fill the history, ``warmup`` predicted frames are not counted, then ``frames``
     frames are timed; per frame every forecaster stores the frame and predicts it, in an order
-    that rotates from frame to frame (ABAB, same inputs). Timed: ``Forecaster.predict`` of the
-    snapshot (preprocessing + model + outputs), wall clock; process CPU time where it means work
+    that rotates from frame to frame (ABAB, same inputs). Timed: ``LivePredictor.predict`` of
+    the snapshot, as the node calls it (``Forecaster.predict``: preprocessing + model + outputs,
+    then the mode ordering), wall clock; process CPU time where it means work
     (:func:`cpu_time_means_work`). With ``preprocess``, the preprocessing alone
     (:func:`time_preprocess`) is timed as one more arm. Ratios: p50 of each arm / p50 of the
     first."""
