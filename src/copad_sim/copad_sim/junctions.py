@@ -95,7 +95,8 @@ class JunctionSpec:
     #: Centre to outer end of every arm [m]; longer than the roadside range (100 m).
     arm_length: float = ARM_LENGTH_M
     #: > 0: netconvert's turn speed limit, as a lateral acceleration [m/s^2] (0: its default,
-    #: 5.5, which drivers with a speed factor above 1 exceed in tight turns).
+    #: 5.5). It is a lane speed limit, which SUMO scales by each driver's speed factor (up to
+    #: 1.25 here, and +-20 % of drift), so 2 m/s^2 gives at most about 4.5 m/s^2.
     turn_lat_accel: float = 0.0
     #: > 0: the signal programme's cycle time [s] (0: netconvert's default, 90 s).
     tls_cycle_s: float = 0.0
@@ -203,7 +204,7 @@ REALISTIC_JUNCTIONS: dict[str, JunctionSpec] = {
 #: Arms of the realistic junctions [m]: still longer than the roadside range, but less of the
 #: network is free-flow road far from the junction, where real recordings have no tracks.
 REALISTIC_ARM_LENGTH_M = 140.0
-REALISTIC_JUNCTIONS = {k: replace(v, arm_length=REALISTIC_ARM_LENGTH_M, turn_lat_accel=3.0)
+REALISTIC_JUNCTIONS = {k: replace(v, arm_length=REALISTIC_ARM_LENGTH_M, turn_lat_accel=2.0)
                        for k, v in REALISTIC_JUNCTIONS.items()}
 
 #: Every junction by name (legacy and realistic names never clash).

@@ -71,8 +71,13 @@ def window_truth(record: SimRecord, spec: JunctionSpec, start_step: int, n_steps
     heading[inv, k] = record.row_heading[m]
     speed[inv, k] = record.row_speed[m]
     valid[inv, k] = True
+    vel = None
+    if record.row_velocity is not None:
+        vel = np.zeros((n, t, 2))
+        vel[inv, k] = record.row_velocity[m]
     return Truth(agent_id=record.agent_id[agents], vclass=record.vclass[agents],
-                 size=record.size[agents], xy=xy, heading=heading, speed=speed, valid=valid)
+                 size=record.size[agents], xy=xy, heading=heading, speed=speed, valid=valid,
+                 vel=vel)
 
 
 def _path_length(truth: Truth) -> np.ndarray:

@@ -95,6 +95,9 @@ class Truth:
     heading: np.ndarray    # (N, T) [rad]
     speed: np.ndarray      # (N, T) [m/s]
     valid: np.ndarray      # (N, T) bool
+    #: (N, T, 2) velocity of the box centre [m/s] where the simulation recorded it (realistic
+    #: profile); None: speed along the heading.
+    vel: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -102,7 +105,9 @@ class Truth:
 
     @property
     def velocity(self) -> np.ndarray:
-        """(N, T, 2) true velocity [m/s]: speed along the heading."""
+        """(N, T, 2) true velocity [m/s]: the centre's, else speed along the heading."""
+        if self.vel is not None:
+            return self.vel
         return heading_velocity(self.speed, self.heading)
 
 

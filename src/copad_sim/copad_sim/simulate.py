@@ -52,6 +52,10 @@ class SimRecord:
     tls: list[TlsProgram] = field(default_factory=list)
     tls_phase: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int32))  # (T, L)
     tls_remain: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (T, L) [s] to switch
+    #: (R, 2) velocity of the smoothed box centre [m/s] (realistic profile: ``pad_ends``); None:
+    #: the dataset velocity is the speed along the heading. A long vehicle's centre does not move
+    #: along its heading in a turn (the bus's rear axle cuts the corner).
+    row_velocity: np.ndarray | None = None
 
     @property
     def times(self) -> np.ndarray:
@@ -205,7 +209,7 @@ def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = 
     row_step = np.concatenate(steps) if steps else np.zeros(0, np.int32)
     row_agent = np.concatenate(agents) if agents else np.zeros(0, np.int32)
     v = np.concatenate(vals) if vals else np.zeros((0, 4))
-    xy, theta, speed = _clean_tracks(row_step, row_agent, v, size, vclass, pad_ends)
+    xy, theta, speed, velocity = _clean_tracks(row_step, row_agent, v, size, vclass, pad_ends)
     return SimRecord(
         n_steps=n_steps,
         agent_id=np.array(ids, dtype='<U32'),
@@ -219,12 +223,13 @@ def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = 
         tls=programs,
         tls_phase=tls_phase,
         tls_remain=tls_remain,
+        row_velocity=velocity,
     )
 
 
 def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, size: np.ndarray,
                   vclass: np.ndarray, pad_ends: bool = False
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Dataset-convention rows (centre (R, 2), theta (R,), speed (R,)) from SUMO's raw rows
     (R, 4: front x, front y, angle [deg], speed), with SUMO's artefacts repaired per track
     (see :mod:`copad_sim.smoothing`)."""
@@ -232,6 +237,7 @@ def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, 
     xy = np.empty((len(raw), 2))
     theta = np.empty(len(raw))
     speed = raw[:, 3].copy()
+    velocity = np.zeros((len(raw), 2)) if pad_ends else None
     order = np.lexsort((row_step, row_agent))
     a_sorted, s_sorted = row_agent[order], row_step[order]
     # A track is a run of consecutive steps of one agent (an agent leaves SUMO only once).
@@ -253,11 +259,13 @@ def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, 
             th = smooth_heading(front_theta[seg])
             centre = smooth_path(repair_jumps(front_to_centre(raw[seg, :2], th, length), th,
                                               speed[seg], STEP_S), pad_ends=pad_ends)
-            if pad_ends and len(seg) >= 2:
-                # SUMO's speed is along the lane only: in a lane change at low speed (queues) the
-                # sideways motion is missing from it. The speed of the smoothed centre path keeps
-                # the velocity column consistent with the positions.
-                speed[seg] = np.hypot(*np.gradient(centre, STEP_S, axis=0).T)
+        if pad_ends and len(seg) >= 2:
+            # SUMO's speed is along the lane only: in a lane change at low speed (queues) the
+            # sideways motion is missing from it, and a long vehicle's centre does not move along
+            # its heading in a turn. The smoothed centre path's velocity keeps the velocity
+            # column consistent with the positions.
+            velocity[seg] = np.gradient(centre, STEP_S, axis=0)
+            speed[seg] = np.hypot(*velocity[seg].T)
         xy[seg] = centre
         theta[seg] = th
-    return xy, theta, speed
+    return xy, theta, speed, velocity
