@@ -1,11 +1,15 @@
 """Writing a bag under a temporary name and renaming it into place when complete.
 
-A bag being written lives in ``<OUT parent>/.<OUT name>.partial-<pid>-<random>/<OUT name>/``; only
-after the writer closed cleanly (index and metadata.yaml written) is that folder renamed to OUT
-(one ``rename`` on the same file system). On any error or interruption the temporary folder is
-removed, so there is never a half bag under the final name. With ``force`` an existing OUT is
-replaced only at that last moment (the old bag survives a failed run), and only if it is a rosbag2
-folder (has metadata.yaml) or an empty folder: ``--force`` never deletes anything else.
+Names follow rosbag2: the bag is the folder OUT (:func:`bag_folder`: without a ``.mcap`` / ``.db3``
+extension) holding ``<name>_0.mcap`` (``_0.db3``) and ``metadata.yaml``. rosbags names the storage
+file after the folder it writes, so a bag being written lives in
+``<OUT parent>/.<OUT name>.partial-<pid>-<random>/<OUT name>_0/``; only after the writer closed
+cleanly (index and metadata.yaml written) is that folder renamed to OUT (one ``rename`` on the same
+file system). Bags written before (``x.mcap/x.mcap.mcap``) still read: readers follow
+``metadata.yaml``. On any error or interruption the temporary folder is removed, so there is never
+a half bag under the final name. With ``force`` an existing OUT is replaced only at that last
+moment (the old bag survives a failed run), and only if it is a rosbag2 folder (has metadata.yaml)
+or an empty folder: ``--force`` never deletes anything else.
 """
 from __future__ import annotations
 
@@ -43,17 +47,30 @@ def check_target(out: str | os.PathLike, force: bool) -> Path:
     return out
 
 
-def bag_file_name(out: str | os.PathLike, storage: str) -> str:
-    """Name of the storage file inside the bag folder (rosbags names it after the folder)."""
-    return f'{Path(out).name}.{"mcap" if storage == "mcap" else "db3"}'
+#: Extensions of a bag's storage file; rosbag2 names the bag folder without them.
+BAG_EXTENSIONS = ('.mcap', '.db3')
+
+
+def bag_folder(out: str | os.PathLike) -> Path:
+    """The bag folder for ``-o OUT``: OUT without a ``.mcap`` / ``.db3`` extension."""
+    out = Path(out)
+    if out.suffix in BAG_EXTENSIONS and out.stem:
+        return out.with_suffix('')
+    return out
+
+
+def storage_file_name(folder: str | os.PathLike, storage: str) -> str:
+    """rosbag2's name of the (first) storage file in ``folder``: ``<name>_0.mcap`` / ``.db3``."""
+    return f'{Path(folder).name}_0.{"mcap" if storage == "mcap" else "db3"}'
 
 
 @contextmanager
 def atomic_bag_writer(out: str | os.PathLike, *, storage: str = 'mcap', force: bool = False,
                       compress: bool = False):
     """Context manager yielding an open rosbags :class:`Writer` whose bag appears at ``out`` only
-    when the block finished without an exception. ``compress``: zstd-compressed mcap chunks
-    (readable by every mcap reader, rosbag2's included); mcap only."""
+    when the block finished without an exception, holding :func:`storage_file_name` (``out`` is
+    the folder as given; callers taking ``-o OUT`` pass :func:`bag_folder` of it). ``compress``:
+    zstd-compressed mcap chunks (readable by every mcap reader, rosbag2's included); mcap only."""
     if storage not in STORAGES:
         raise BagError(f'unknown storage {storage!r}; known: {", ".join(STORAGES)}')
     if compress and storage != 'mcap':
@@ -62,14 +79,15 @@ def atomic_bag_writer(out: str | os.PathLike, *, storage: str = 'mcap', force: b
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_root = out.parent / f'.{out.name}.partial-{os.getpid()}-{secrets.token_hex(3)}'
     tmp_root.mkdir()
-    writer = Writer(tmp_root / out.name, version=9, storage_plugin=STORAGES[storage])
+    done = tmp_root / Path(storage_file_name(out, storage)).stem
+    writer = Writer(done, version=9, storage_plugin=STORAGES[storage])
     if compress:
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     try:
         writer.open()
         yield writer
         writer.close()
-        _commit(tmp_root / out.name, out, force)
+        _commit(done, out, force)
     except BaseException:
         try:
             writer.abort()

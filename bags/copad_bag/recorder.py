@@ -13,6 +13,9 @@
   be recorded and is reported.
 - Stops on SIGINT / SIGTERM / ``--duration``; the bag is written under a temporary name and renamed
   to OUT when closed (:mod:`copad_bag.bagio`).
+- Names as rosbag2 (and ``copad-bag convert``): the bag is the folder OUT without a ``.mcap`` /
+  ``.db3`` extension, holding ``<name>_0.mcap`` (``-o run.mcap`` and ``-o run`` both give
+  ``run/run_0.mcap``).
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from pathlib import Path
 from copad_msgs_py.typestore import typestore
 
 from . import topics as T
-from .bagio import BagError, atomic_bag_writer, check_target
+from .bagio import BagError, atomic_bag_writer, bag_folder, check_target
 
 
 @dataclass
@@ -73,7 +76,7 @@ class Recorder:
         bad = [t for t in self.topics if not t.startswith('/')]
         if bad:
             raise BagError(f'topic names must be absolute (start with /): {", ".join(bad)}')
-        self.out = Path(out)
+        self.out = bag_folder(out)
         self.opt = options or RecordOptions()
         extra = set(self.opt.types) - set(self.topics)
         if extra:

@@ -23,7 +23,7 @@ def test_track_table_is_one_row_per_track_and_frame(tiny_bag):
 
 
 def test_single_storage_file_and_errors(tiny_bag, tmp_path):
-    with Bag(tiny_bag / 'tiny.mcap') as bag:          # the storage file alone also opens
+    with Bag(tiny_bag / 'tiny_0.mcap') as bag:        # the storage file alone also opens
         assert bag.topics[T.VEHICLE_TRACKS].count == 60
     with pytest.raises(BagError, match='bag not found'):
         Bag(tmp_path / 'nothing')
@@ -58,6 +58,7 @@ def test_predictions_read_back(tmp_path):
         for i, p in enumerate(sent):
             w.write(conn, p.stamp_ns + 20_000_000, store.serialize_cdr(
                 convert.arrays_to_prediction_array(p, f), T.PREDICTION_ARRAY))
+    assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml', 'pred_0.mcap']
     got = read_predictions(out)
     assert [ts for ts, _ in got] == [p.stamp_ns + 20_000_000 for p in sent]
     for (_, g), p in zip(got, sent):

@@ -30,6 +30,7 @@ def test_play_record_round_trip(ros_isolation, tiny_bag, tmp_path):
     assert ros_isolation.processes.stop(rec) == 0, rec.output()      # SIGTERM: finish the bag
     assert 'recorded' in rec.output() and 'Traceback' not in rec.output()
     assert [p.name for p in out.parent.iterdir()] == ['round']
+    assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml', 'round_0.mcap']
     with Bag(out) as bag:
         got = {t: [r.data for r in bag.raw([t])] for t in RECORDED}
         times = [r.bag_ns for r in bag.raw()]
@@ -49,14 +50,18 @@ def test_play_record_round_trip(ros_isolation, tiny_bag, tmp_path):
 
 
 def test_record_duration_type_and_errors(ros_isolation, tmp_path, cli):
-    out = tmp_path / 'quiet'
+    out = tmp_path / 'rec' / 'quiet'
     t0 = time.monotonic()
     r = cli('record', '/nobody', '/typed', '--type', '/typed=std_msgs/msg/String',
-            '--duration', '1', '-o', out)
+            '--duration', '1', '-o', out.parent / 'quiet.mcap')
     assert r.returncode == 0, r.stderr
     assert 1.0 <= time.monotonic() - t0 < 20
     assert 'recording /typed [std_msgs/msg/String]' in r.stderr
     assert 'never subscribed' in r.stdout and '/nobody' in r.stdout
+    # rosbag2 naming, as convert: -o quiet.mcap is the folder quiet/ holding quiet_0.mcap
+    assert f'into {out} ' in r.stdout
+    assert sorted(p.name for p in out.parent.iterdir()) == ['quiet']
+    assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml', 'quiet_0.mcap']
     with Bag(out) as bag:
         assert bag.topics['/typed'].count == 0 and bag.message_count == 0
     r = cli('record', '/typed', '-o', out, '--duration', '1')
