@@ -93,11 +93,19 @@ def assert_latency_within(outputs, inputs, max_ms: float, quantile: float = 0.99
 
 def prediction_metrics(predictions, fused_frames, bag_path, *, stamps: str = 'official') -> dict:
     """minADE / minFDE / MR of collected predictions against a bag's ground truth
-    (``/v2x/ground_truth/tracks``), as :func:`copad_predictor.stream_eval.evaluate`."""
-    from copad_bag.reader import read_track_arrays
+    (``/v2x/ground_truth/tracks``), as :func:`copad_predictor.stream_eval.evaluate`.
+
+    Scenes come from the bag's scene table (``Bag(bag_path).scenes()``, written by
+    ``copad-bag convert``), so scenes that overlap in time or follow each other without a stamp
+    jump stay apart; a bag without one falls back to stamp jumps. ``fused_frames`` in the order
+    they were received (as collected)."""
+    from copad_bag.reader import Bag
     from copad_msgs_py import convert
     from copad_predictor.stream_eval import evaluate
-    gt = [a for _, a in read_track_arrays(bag_path, '/v2x/ground_truth/tracks', strict=False)]
+    with Bag(bag_path) as bag:
+        scenes = bag.scenes()
+        gt = [convert.track_array_to_arrays(m, strict=False)
+              for _, _, m in bag.messages(['/v2x/ground_truth/tracks'])]
     return evaluate([convert.prediction_array_to_arrays(p) for p in predictions],
                     [convert.track_array_to_arrays(f, strict=False) for f in fused_frames], gt,
-                    stamps=stamps)
+                    stamps=stamps, scenes=scenes)
