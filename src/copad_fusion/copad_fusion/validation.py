@@ -18,7 +18,8 @@ Checks on every source:
   ``caps.max_variance``, |cov_ij| > sqrt(var_i var_j) or not positive semi-definite -> all zeros
   (= unknown, the configured noise is used; repaired). Symmetrised otherwise.
 - ``duplicate_id``: the second and later tracks of an id in the frame are dropped.
-- ``truncated``: tracks beyond ``caps.max_tracks_per_frame`` are dropped (input order kept).
+- ``truncated``: tracks beyond ``caps.max_tracks_per_frame`` are dropped (input order kept);
+  tracks beyond 4 x that cap are dropped before any other check (bounded work per message).
 
 Plausibility checks of UNTRUSTED input (roadside by default, ``plausibility.check_*``):
 - ``overspeed``: speed above the class's max_speed: dropped.
@@ -127,6 +128,13 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
     if lengths != {m}:
         raise ValueError(f'inconsistent TrackBatch field lengths: {sorted(lengths)} vs {m} ids')
     tab = tables if tables is not None else class_tables(cfg)
+    # Bounded work: tracks beyond 4 x caps.max_tracks_per_frame are not even inspected (they
+    # would be cut by the cap unless most of the first ones were dropped); counted as truncated.
+    pre = 4 * cfg.caps.max_tracks_per_frame
+    n_pre = 0
+    if m > pre:
+        n_pre, m = m - pre, pre
+        batch = batch.take(slice(0, pre))
     b = TrackBatch(**{f: getattr(batch, f) for f in _FIELDS})     # fields replaced on repair
     keep = np.ones(m, bool)
 
@@ -269,6 +277,7 @@ def sanitize(batch: TrackBatch, *, source: str = 'vehicle', config: FusionConfig
         drop('duplicate_id', dmask)
     n_keep = int(keep.sum())
     cap = cfg.caps.max_tracks_per_frame
+    rep.dropped['truncated'] += n_pre
     if n_keep > cap:
         rep.dropped['truncated'] += n_keep - cap
         keep[np.flatnonzero(keep)[cap:]] = False

@@ -180,33 +180,74 @@ def _walk_lane_map(buf, lim: Limits, collect: bool) -> LaneMapScan:
     map_id = r.string('map_id')
     n = r.seq_count('lanes', lim.max_lanes, _MIN_LANE_SIZE)
     counts = np.zeros(n, np.int64)
-    blocks = []
+    starts = []                                   # byte offset of each lane's points
+    data, size = r.buf, len(r.buf)
+    u32 = struct.Struct(r.order + 'I').unpack_from
+    max_str, max_pts, max_refs = lim.max_string + 1, lim.max_lane_points, lim.max_lane_refs
+    pos = r.pos
     total = 0
+    i = 0
+    field = 'id'
+
+    def fail(reason):
+        raise MessageConversionError(f'lanes[{i}].{field}', reason)
+
+    # The loop is written out (no per-lane method calls or field-name strings): 100000 lanes in
+    # well under a second. Every length is checked before it is used.
     for i in range(n):
-        r.string_size(f'lanes[{i}].id')
-        k = r.seq_count(f'lanes[{i}].centerline', lim.max_lane_points, 24)
-        total += k
-        if total > lim.max_points:
-            raise MessageConversionError(f'lanes[{i}].centerline',
-                                         f'{total} points in the map so far, at most '
-                                         f'{lim.max_points} allowed')
-        if k:
-            r.align(8)
-            r.need(24 * k, f'lanes[{i}].centerline')
-            if collect:
-                blocks.append(np.frombuffer(r.buf, dtype=r.order + 'f8', count=3 * k,
-                                            offset=r.pos).reshape(k, 3)[:, :2])
-            r.pos += 24 * k
-        counts[i] = k
-        r.skip(3, f'lanes[{i}].flags')
-        r.string_size(f'lanes[{i}].lane_type')
-        for name in ('predecessors', 'successors'):
-            m = r.seq_count(f'lanes[{i}].{name}', lim.max_lane_refs, 4)
-            for j in range(m):
-                r.string_size(f'lanes[{i}].{name}[{j}]')
-        r.string_size(f'lanes[{i}].left_neighbor_id')
-        r.string_size(f'lanes[{i}].right_neighbor_id')
-    pts = np.concatenate(blocks).astype(np.float64) if blocks else np.zeros((0, 2))
+        for field in ('id', 'centerline', 'flags', 'lane_type', 'predecessors', 'successors',
+                      'left_neighbor_id', 'right_neighbor_id'):
+            pos += (-(pos - 4)) % 4 if field != 'flags' else 0
+            if field == 'flags':
+                if pos + 3 > size:
+                    fail('truncated')
+                pos += 3
+                continue
+            if pos + 4 > size:
+                fail('truncated')
+            k = u32(data, pos)[0]
+            pos += 4
+            if field == 'centerline':
+                if k > max_pts:
+                    fail(f'claims {k} elements, at most {max_pts} allowed')
+                total += k
+                if total > lim.max_points:
+                    fail(f'{total} points in the map so far, at most {lim.max_points} allowed')
+                if k:
+                    pos += (-(pos - 4)) % 8
+                    if pos + 24 * k > size:
+                        fail(f'claims {k} points, only {max(size - pos, 0)} bytes left')
+                    starts.append((pos, k))
+                    pos += 24 * k
+                counts[i] = k
+            elif field in ('predecessors', 'successors'):
+                if k > max_refs:
+                    fail(f'claims {k} elements, at most {max_refs} allowed')
+                if 4 * k > size - pos:
+                    fail(f'claims {k} elements, only {max(size - pos, 0)} bytes left')
+                for j in range(k):
+                    pos += (-(pos - 4)) % 4
+                    if pos + 4 > size:
+                        fail(f'[{j}] truncated')
+                    m = u32(data, pos)[0]
+                    if m > max_str:
+                        fail(f'[{j}]: string of {m - 1} bytes, at most {max_str - 1} allowed')
+                    pos += 4 + m
+                    if pos > size:
+                        fail(f'[{j}] truncated')
+            else:                                  # a string
+                if k > max_str:
+                    fail(f'string of {k - 1} bytes, at most {max_str - 1} allowed')
+                pos += k
+                if pos > size:
+                    fail(f'string of {k} bytes, only {max(size - pos + k, 0)} bytes left')
+    r.pos = pos
+    if collect and starts:
+        dt = np.dtype(r.order + 'f8')
+        pts = np.concatenate([np.frombuffer(data, dtype=dt, count=3 * k, offset=o).reshape(k, 3)
+                              for o, k in starts])[:, :2].astype(np.float64)
+    else:
+        pts = np.zeros((0, 2))
     return LaneMapScan(stamp, frame_id, map_id, n, pts, counts)
 
 
