@@ -8,12 +8,13 @@ export ROS_LOG_DIR := $(CURDIR)/build/ros_log
 export PYTHONDONTWRITEBYTECODE := 1
 export MPLBACKEND := Agg
 
-.PHONY: setup test demo bench sample-bag checkpoint clean help
+.PHONY: setup test demo bench sample-bag checkpoint clean help fuzz
 
 help:
 	@echo "make demo   - set up (if needed), then run the end-to-end demo"
 	@echo "make test   - set up (if needed), then run the whole test suite"
 	@echo "make bench  - benchmarks: writes build/bench/bench.json and build/bench/bench.md"
+	@echo "make fuzz   - long fuzz: both nodes under a hostile mix (COPAD_FUZZ_SECONDS=300) + long property tests"
 	@echo "make sample-bag - regenerate bags/sample (synthesized scenes -> mcap)"
 	@echo "make checkpoint - retrain the shipped checkpoint (CPU, see MODEL_CARD.md)"
 	@echo "make clean  - remove build/ (keeps .venv)"
@@ -29,6 +30,15 @@ demo: setup
 
 bench: setup
 	$(PY) tools/bench.py --out build/bench
+
+# The long version of the fuzz and property tests that `make test` runs short (seeded).
+FUZZ_SECONDS ?= 300
+fuzz: setup
+	COPAD_FUZZ_SECONDS=$(FUZZ_SECONDS) COPAD_HYPOTHESIS_PROFILE=long \
+	HYPOTHESIS_STORAGE_DIRECTORY=$(CURDIR)/build/hypothesis \
+	$(PY) -m pytest -s --timeout=$$(( $(FUZZ_SECONDS) + 900 )) tests/test_fuzz_nodes.py \
+	  src/copad_fusion/test/test_properties_fusion.py src/copad_msgs_py/test/test_properties_msgs.py \
+	  src/copad_predictor/test/test_properties_history.py
 
 sample-bag: setup
 	bash tools/make_sample_bag.sh
