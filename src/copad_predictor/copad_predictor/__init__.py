@@ -11,4 +11,4 @@ Public entry points (no ROS here; the node lives in ``copad_predictor.node``):
 
 __version__ = '0.1.0'
 #: Bumped whenever the network's structure or the meaning of a config field changes.
-MODEL_FORMAT = 1
+MODEL_FORMAT = 2   # 2: step-centric (cacheable) encoder, per-step lights, smooth decoder

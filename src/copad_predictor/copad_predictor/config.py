@@ -53,7 +53,8 @@ class CoPADConfig:
     agent_radius: float = 50.0       # [m] agent-agent edges per step
     lane_radius: float = 50.0        # [m] agent-lane edges per step
     max_agent_neighbors: int = 16    # nearest neighbours kept per agent and step (within radius)
-    max_lane_neighbors: int = 32     # lane vectors kept per agent (nearest to its history)
+    max_lane_neighbors: int = 32     # lane vectors per agent and step (nearest to it at that step)
+    heading_lookback: int = 20       # steps back the per-step motion heading may look (causal)
     pta_kp: int = 10                 # k_p of equations 4-5 (past window length, steps)
     num_pta_layers: int = 2          # stacked PTA layers (receptive field num_pta_layers * k_p)
     num_global_layers: int = 3       # agent-agent graph attention at the last step
@@ -64,6 +65,8 @@ class CoPADConfig:
     num_mode_layers: int = 3         # mode attention layers (used when mode_attention)
     decoder_patch: int = 5           # future steps per MLP-Mixer token (future_steps % patch == 0)
     num_mixer_layers: int = 3
+    smooth_basis: int = 10           # cubic B-spline control points the trajectories are
+                                     # projected on (0 = per-step outputs, no smoothing)
     mixer_token_ratio: int = 2       # token-mixing MLP expansion
     mixer_channel_ratio: int = 2     # channel-mixing MLP expansion
     ic_shared_encoder: bool = False  # ia/ic: one encoder for both views (False = one per view)
@@ -129,6 +132,10 @@ class CoPADConfig:
         for name in ('hidden_dim', 'step_dim'):
             if getattr(self, name) % self.num_heads:
                 errors.append(f'{name}={getattr(self, name)} not divisible by num_heads')
+        if self.heading_lookback < 1:
+            errors.append(f'heading_lookback={self.heading_lookback} must be >= 1')
+        if self.smooth_basis and not 4 <= self.smooth_basis <= self.future_steps:
+            errors.append(f'smooth_basis={self.smooth_basis}: 0 or 4..future_steps')
         if not 1 <= self.pta_kp < self.history_steps:
             errors.append(f'pta_kp={self.pta_kp} must be in [1, history_steps)')
         if errors:

@@ -28,7 +28,7 @@ class FrameReport:
 
 
 class LivePredictor:
-    def __init__(self, forecaster: Forecaster, *, max_agents: int = 256, drop_after_s: float = 2.0,
+    def __init__(self, forecaster: Forecaster, *, max_agents: int = 256, drop_after_s: float = 5.0,
                  min_history_steps: int = 2, frame_id: str = 'map'):
         self.forecaster = forecaster
         self.history = AgentHistory(max_agents=max_agents, drop_after_s=drop_after_s)
@@ -56,8 +56,16 @@ class LivePredictor:
         """Predict the agents of the newest frame (or of ``snapshot``).
 
         Returns (PredictionArrays, fallback_reason)."""
-        snap = snapshot if snapshot is not None else self.snapshot()
-        result = self.forecaster.predict(snap, lanes, lights or {})
+        if snapshot is None:
+            # The model sees every buffered agent (those no longer in the newest frame were
+            # neighbours at their steps) and predicts the active ones.
+            full = self.history.snapshot()
+            active = self.active_mask(full)
+            snap = full.with_min_history(self.min_history_steps)
+            result = self.forecaster.predict(full, lanes, lights or {}, active=active)
+        else:
+            snap = snapshot
+            result = self.forecaster.predict(snap, lanes, lights or {})
         order = np.argsort(-result.probabilities, axis=1, kind='stable')
         probs = np.take_along_axis(result.probabilities, order, 1).astype(np.float32)
         if len(probs):
@@ -73,6 +81,10 @@ class LivePredictor:
 
     def snapshot(self):
         return self.history.snapshot().with_min_history(self.min_history_steps)
+
+    def active_mask(self, full) -> np.ndarray:
+        """The agents of ``full`` that get a prediction (the rule of ``with_min_history``)."""
+        return (full.valid.sum(axis=1) >= self.min_history_steps) & full.valid[:, -1]
 
 
 def replay(frames: list[TrackArrays], forecaster: Forecaster, lanes=None, **kwargs

@@ -97,10 +97,15 @@ def test_frames_precision_lanes_and_lights(scene_factory, tiny):
     # Frame heading = direction of motion (agents drive straight-ish along their lane).
     last = ref[-1] - ref[-10]
     assert abs(np.arctan2(last[1], last[0]) - float(smp['frame_heading'][1])) < 0.1
-    # Lanes only within map_radius of an agent; vectors <= lane_vector_length.
+    # Lanes only within map_radius of an agent's observed history (so that every per-step
+    # lane neighbourhood is in the sample); vectors <= lane_vector_length.
     lp = smp['lane_pos']
-    d = torch.cdist(lp, smp['frame_pos']).min(dim=1).values
+    hist = smp['agent_pos'][smp['agent_valid']]
+    d = torch.cdist(lp, hist).min(dim=1).values
     assert (d <= 30.0 + 1e-4).all() and len(lp) > 10
+    assert smp['lane_light'].shape == (len(lp), cfg.history_steps)
+    assert torch.equal(smp['lane_light'][:, -1], smp['lane_attr'][:, 3])
+    assert smp['agent_heading'].shape == smp['agent_valid'].shape
     assert (smp['lane_vec'].norm(dim=-1) <= cfg.lane_vector_length + 1e-4).all()
     capped = scene_to_sample(s, tiny(fusion='none', max_lane_vectors=7))
     assert capped['lane_pos'].shape[0] == 7
@@ -125,6 +130,10 @@ def test_light_state_from_last_history_step(scene_factory, tiny):
     states = lights_at(s, s.timestamps()[49])
     assert states[lid] == 'YELLOW'
     assert lights_at(s, tl.timestamp.min() - 1.0) == {}
+    from copad_predictor.data.preprocess import lights_per_step
+    ts = s.timestamps()[:50]
+    per = lights_per_step(s, ts)
+    assert per == [lights_at(s, t) for t in ts]
 
 
 def test_dataset_cache(scene_factory, tmp_path, monkeypatch):

@@ -18,6 +18,7 @@ def _one_agent_batch(heading=0.0):
     target = y_local @ rot.T + frame
     z = lambda *sh, **kw: torch.zeros(*sh, **kw)  # noqa: E731
     batch = Batch(agent_pos=z(1, 1, 1, 50, 2), agent_valid=torch.ones(1, 1, 1, 50, dtype=torch.bool),
+                  agent_heading=z(1, 1, 1, 50), lane_light=z(1, 1, 50, dtype=torch.long),
                   agent_type=z(1, 1, dtype=torch.long), agent_mask=torch.ones(1, 1, dtype=torch.bool),
                   predict_mask=torch.ones(1, 1, dtype=torch.bool), frame_pos=frame[None, None],
                   frame_heading=torch.tensor([[heading]]), lane_pos=z(1, 1, 2), lane_vec=z(1, 1, 2),

@@ -142,37 +142,53 @@ def test_anchor_steps_and_interpolation():
 
 
 def test_pta_matches_literal_equation():
-    """Equations 4-5 with a Python loop and the repeated query == the batched module."""
+    """Equations 4-5 with a Python loop and the repeated query == the batched module and the
+    one-step (streaming) form. Branch rule: MLP where the window [t - k_p, t - 1] holds no
+    observed step (the window is cut at the first step), MHCA otherwise."""
     torch.manual_seed(1)
     kp, d, h = 4, 8, 2
     pta = PastTimeAttention(d, h, kp, dropout=0.0, ffn_ratio=2).eval()
     x = torch.randn(3, 12, d)
     valid = torch.rand(3, 12) > 0.2
+    valid[0, 3:8] = False                       # a gap longer than k_p: MLP branch again at 8
     with torch.no_grad():
-        got = pta(x, valid)
+        got, kv = pta(x, valid, return_kv=True)
         xn = pta.norm(x)
         c = d // h
-        rows = []
+        rows, branches = [], []
         for t in range(12):
-            if t < kp:
-                upd = pta.mlp(xn[:, t])
-            else:
-                q = pta.q(xn[:, t])[:, None].repeat(1, kp, 1)                # R(d_t): (A, kp, d)
-                kv = pta.kv(xn[:, t - kp:t])                                 # C(d_t, kp)
-                k, v = kv[..., :d], kv[..., d:]
-                outs = []
-                for head in range(h):
-                    sl = slice(head * c, (head + 1) * c)
-                    s = q[..., sl] @ k[..., sl].transpose(1, 2) / math.sqrt(c)  # (A, kp, kp)
-                    m = valid[:, None, t - kp:t]
-                    a = torch.softmax(s.masked_fill(~m, -1e9), -1) * m
-                    outs.append(a @ v[..., sl])                              # kp equal rows
-                o = torch.cat(outs, -1)
-                assert torch.allclose(o, o[:, :1].expand_as(o), atol=1e-6)
-                upd = pta.out(o[:, 0])
+            lo = max(0, t - kp)
+            m = valid[:, lo:t]                                               # (A, w)
+            w = t - lo
+            q = pta.q(xn[:, t])[:, None].repeat(1, max(w, 1), 1)             # R(d_t): (A, w, d)
+            kvw = pta.kv(xn[:, lo:t])                                        # C(d_t, kp)
+            k, v = kvw[..., :d], kvw[..., d:]
+            outs = []
+            for head in range(h):
+                sl = slice(head * c, (head + 1) * c)
+                if w == 0:
+                    outs.append(torch.zeros(3, 1, c))
+                    continue
+                s = q[..., sl] @ k[..., sl].transpose(1, 2) / math.sqrt(c)  # (A, w, w)
+                a = torch.softmax(s.masked_fill(~m[:, None], -1e9), -1) * m[:, None]
+                outs.append(a @ v[..., sl])                                  # w equal rows
+            o = torch.cat(outs, -1)
+            assert torch.allclose(o, o[:, :1].expand_as(o), atol=1e-6)
+            has = m.any(dim=1, keepdim=True)
+            upd = torch.where(has, pta.out(o[:, 0]), pta.mlp(xn[:, t]))
+            branches.append(has)
             rows.append(x[:, t] + upd)
         ref = pta.ffn(torch.stack(rows, 1))
-    assert torch.allclose(got, ref, atol=1e-5)
+        assert torch.allclose(got, ref, atol=1e-5)
+        assert not bool(branches[0].any()) and not bool(branches[8][0])       # MLP branches
+        assert bool(branches[5][1]) or bool(branches[5][2])                  # MHCA branches
+        # one-step form, fed the cached keys/values of the window (padded at the start)
+        for t in range(12):
+            lo = t - kp
+            idx = torch.arange(lo, t).clamp(min=0)
+            pv = valid[:, idx] & (torch.arange(lo, t) >= 0)[None]
+            out, _ = pta.step(x[:, t], kv[:, idx], pv)
+            assert torch.allclose(out, got[:, t], atol=1e-5)
 
 
 def test_pta_disabled_ignores_the_past():

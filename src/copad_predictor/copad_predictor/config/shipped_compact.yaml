@@ -1,6 +1,7 @@
 # Config of the shipped checkpoint (copad_predictor/checkpoints/copad_sim.pt): the paper's
-# architecture (KF fusion, PTA, mode attention, 2 anchors) at a compact width, so that it trains
-# on 2 CPU cores within the budget of tools/train_checkpoint.sh. The paper-sized default
+# architecture (KF fusion, PTA, mode attention, 2 anchors) with the step-centric, streamable
+# encoder at a compact width, so that it trains on 2 CPU cores within the budget of
+# tools/train_checkpoint.sh and streams at 10 Hz beside an AV stack. The paper-sized default
 # (hidden 128, ~3 M parameters) is CoPADConfig() itself.
 hidden_dim: 64
 step_dim: 64
@@ -12,4 +13,6 @@ num_global_layers: 2
 num_mode_layers: 2
 num_mixer_layers: 2
 max_lane_vectors: 300
+max_lane_neighbors: 16
 batch_size: 4
+epochs: 8

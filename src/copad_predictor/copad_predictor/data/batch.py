@@ -9,6 +9,7 @@ Shapes (B scenes, V views, N agents, T = history steps, F = future steps, L lane
 ================  ==================  ==========================================================
 agent_pos         (B, V, N, T, 2)     history positions per view (0 where not observed)
 agent_valid       (B, V, N, T) bool   observed at that step in that view
+agent_heading     (B, V, N, T)        recorded heading [rad] per step and view (0 where not observed)
 agent_type        (B, N) long         index into ``vocab.AGENT_TYPES``
 agent_mask        (B, N) bool         a real agent (False = padding)
 predict_mask      (B, N) bool         >= 2 observed history steps: predicted and scored
@@ -17,6 +18,7 @@ frame_heading     (B, N)              x axis of the agent's frame [rad]
 lane_pos          (B, L, 2)           lane vector midpoints
 lane_vec          (B, L, 2)           lane vectors (end - start)
 lane_attr         (B, L, 4) long      is_intersection, turn_direction, traffic control, light
+lane_light        (B, L, T) long      traffic-light state of the lane at every history step
 lane_mask         (B, L) bool         a real lane vector
 target            (B, N, F, 2)        future positions (0 where unknown)
 target_valid      (B, N, F) bool      future step known (no target at all: all False)
@@ -37,6 +39,7 @@ import torch
 TENSOR_FIELDS = {
     'agent_pos': ('V', 'N', None, None),
     'agent_valid': ('V', 'N', None),
+    'agent_heading': ('V', 'N', None),
     'agent_type': ('N',),
     'agent_mask': ('N',),
     'predict_mask': ('N',),
@@ -45,6 +48,7 @@ TENSOR_FIELDS = {
     'lane_pos': ('L', None),
     'lane_vec': ('L', None),
     'lane_attr': ('L', None),
+    'lane_light': ('L', None),
     'lane_mask': ('L',),
     'target': ('N', None, None),
     'target_valid': ('N', None),
@@ -57,6 +61,7 @@ TENSOR_FIELDS = {
 class Batch:
     agent_pos: torch.Tensor
     agent_valid: torch.Tensor
+    agent_heading: torch.Tensor
     agent_type: torch.Tensor
     agent_mask: torch.Tensor
     predict_mask: torch.Tensor
@@ -65,6 +70,7 @@ class Batch:
     lane_pos: torch.Tensor
     lane_vec: torch.Tensor
     lane_attr: torch.Tensor
+    lane_light: torch.Tensor
     lane_mask: torch.Tensor
     target: torch.Tensor
     target_valid: torch.Tensor

@@ -67,6 +67,23 @@ def lights_at(scene: Scene, t: float, color_index: int = 0) -> dict[str, str]:
     return out
 
 
+def lights_per_step(scene: Scene, ts: np.ndarray, color_index: int = 0) -> list[dict[str, str]]:
+    """:func:`lights_at` at every timestamp of ``ts`` (one pass over the rows)."""
+    tl = scene.traffic_lights
+    if tl is None or not len(tl):
+        return [{} for _ in ts]
+    order = np.argsort(tl.timestamp, kind='stable')
+    stamps, lane_ids, colors = tl.timestamp[order], tl.lane_id[order], tl.color[order]
+    out, state, i = [], {}, 0
+    for t in ts:
+        while i < len(stamps) and stamps[i] <= t + 0.5 * STEP_S:
+            if str(lane_ids[i]):
+                state[str(lane_ids[i])] = str(colors[i][color_index]).upper()
+            i += 1
+        out.append(dict(state))
+    return out
+
+
 def _fusion_config(cfg: CoPADConfig):
     from copad_fusion.config import FusionConfig
     return FusionConfig.from_dict(cfg.fusion_config or None)
@@ -126,7 +143,7 @@ def scene_to_sample(scene: Scene, cfg: CoPADConfig) -> dict:
     hist_ts, fut_ts = scene_grid(scene, cfg)
     t_last = hist_ts[-1]
     origin = np.asarray(scene.origin, np.float64)[:2]
-    lights = lights_at(scene, t_last, cfg.light_color_index)
+    lights = lights_per_step(scene, hist_ts, cfg.light_color_index)
     lane_vectors = cached_lane_vectors(scene.hd_map, cfg.lane_vector_length)
     meta = {'scene_id': scene.scene_id, 'split': scene.split, 'city': scene.city,
             'intersect_id': scene.intersect_id, 'fusion': cfg.fusion,

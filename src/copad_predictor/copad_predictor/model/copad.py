@@ -38,7 +38,7 @@ class CoPAD(nn.Module):
         self.decoder = AnchorOrientedDecoder(cfg)
         self.apply(init_weights)
 
-    def encode(self, batch: Batch) -> torch.Tensor:
+    def encode(self, batch: Batch, active: torch.Tensor | None = None) -> torch.Tensor:
         """Per-agent scene embeddings (B, N, hidden)."""
         cfg = self.cfg
         if batch.num_views != cfg.num_views:
@@ -48,24 +48,36 @@ class CoPAD(nn.Module):
         hs = []
         for v in range(batch.num_views):
             enc = self.encoders[min(v, len(self.encoders) - 1)]
-            hs.append(enc(batch.agent_pos[:, v], batch.agent_valid[:, v], batch.frame_pos, cos,
-                          sin, batch.agent_type, batch.agent_mask, batch.lane_pos,
-                          batch.lane_vec, batch.lane_attr, batch.lane_mask))
+            hs.append(enc(batch.agent_pos[:, v], batch.agent_valid[:, v],
+                          batch.agent_heading[:, v], batch.frame_pos, cos, sin,
+                          batch.agent_type, batch.agent_mask, batch.lane_pos, batch.lane_vec,
+                          batch.lane_attr, batch.lane_light, batch.lane_mask))
         h = hs[0] if self.view_fusion is None else self.view_fusion(torch.stack(hs, dim=1))
-        return self.global_interaction(h, batch.frame_pos, cos, sin, batch.agent_mask)
+        mask = batch.agent_mask if active is None else active
+        return self.global_interaction(h, batch.frame_pos, cos, sin, mask)
 
-    def forward(self, batch: Batch) -> dict[str, torch.Tensor]:
-        h = self.encode(batch)                                                  # (B, N, d)
+    def decode(self, h: torch.Tensor, agent_pos: torch.Tensor, agent_valid: torch.Tensor,
+               frame_heading: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Scene embeddings (B, N, d) -> modes -> mode attention -> anchor-oriented decoder.
+        agent_pos / agent_valid (B, V, N, T, .) feed the kinematic prior only."""
         m = self.mode_expansion(h)                                              # (B, N, K, d)
         if self.mode_attention is not None:
             m = self.mode_attention(m)
         base = None
         if self.cfg.kinematic_prior:
-            cos, sin = torch.cos(batch.frame_heading), torch.sin(batch.frame_heading)
-            vel = agent_frame_velocity(batch.agent_pos, batch.agent_valid, cos, sin,
+            cos, sin = torch.cos(frame_heading), torch.sin(frame_heading)
+            vel = agent_frame_velocity(agent_pos, agent_valid, cos, sin,
                                        self.cfg.prior_fit_steps)                # (B, N, 2)
             base = constant_velocity_future(vel, self.cfg.future_steps)         # (B, N, F, 2)
         return self.decoder(m, base)
+
+    def forward(self, batch: Batch, active: torch.Tensor | None = None
+                ) -> dict[str, torch.Tensor]:
+        """``active`` (B, N) bool: the agents that take part in the scene interaction (default
+        ``agent_mask``); the others only act as per-step neighbours in the history (the live
+        node's agents that are not in the newest frame)."""
+        h = self.encode(batch, active)                                          # (B, N, d)
+        return self.decode(h, batch.agent_pos, batch.agent_valid, batch.frame_heading)
 
 
 def count_parameters(model: nn.Module) -> int:

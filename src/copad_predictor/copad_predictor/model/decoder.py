@@ -13,6 +13,13 @@
    positions in patch p and of all anchors. Mixer blocks alternate token mixing (across the P
    patches) and channel mixing. Each token outputs its patch's residual to the prior (Laplace
    location) and Laplace scale (ELU + 1 + 1e-3); the mean token gives the mode's logit.
+4. Smoothness (our addition, ``smooth_basis``): the locations (prior + residuals) are projected,
+   per mode and axis, onto a cubic B-spline basis of ``smooth_basis`` control points that starts
+   at the last observed position: a least-squares fit (one fixed (F, F) matrix), so every mode
+   is a C2 curve. Per-step residuals are free to zig-zag from one 0.1 s step to the next, which
+   no vehicle or pedestrian does (the unsmoothed decoder's best mode had 200x the jerk of the
+   true futures); the piecewise-linear anchor prior has velocity kinks at the anchors, which the
+   fit rounds off. The anchors themselves stay as they are (and are supervised as in the paper).
 """
 from __future__ import annotations
 
@@ -48,6 +55,42 @@ def interpolation_matrix(anchor_steps: tuple[int, ...], future_steps: int) -> to
     return w
 
 
+def bspline_basis(num_ctrl: int, future_steps: int) -> torch.Tensor:
+    """(F, num_ctrl - 1) clamped uniform cubic B-spline basis on [0, F] evaluated at t = 1..F,
+    without the one basis function that is non-zero at t = 0 (so every curve of the span starts
+    at 0, the last observed position). Cox-de Boor recursion."""
+    deg = 3
+    inner = num_ctrl - deg - 1
+    knots = [0.0] * (deg + 1) + [future_steps * (i + 1) / (inner + 1) for i in range(inner)] \
+        + [float(future_steps)] * (deg + 1)
+    t = torch.arange(1, future_steps + 1, dtype=torch.float64)
+    # degree 0; the last step (t = F) belongs to the last non-empty interval
+    b = torch.zeros(future_steps, len(knots) - 1, dtype=torch.float64)
+    for i in range(len(knots) - 1):
+        lo, hi = knots[i], knots[i + 1]
+        if hi > lo:
+            b[:, i] = ((t >= lo) & ((t < hi) | ((hi == future_steps) & (t == hi)))).double()
+    for p in range(1, deg + 1):
+        nb = torch.zeros(future_steps, len(knots) - 1 - p, dtype=torch.float64)
+        for i in range(len(knots) - 1 - p):
+            left = knots[i + p] - knots[i]
+            right = knots[i + p + 1] - knots[i + 1]
+            if left > 0:
+                nb[:, i] += (t - knots[i]) / left * b[:, i]
+            if right > 0:
+                nb[:, i] += (knots[i + p + 1] - t) / right * b[:, i + 1]
+        b = nb
+    return b[:, 1:]                                                           # (F, num_ctrl-1)
+
+
+def smoothing_matrix(num_ctrl: int, future_steps: int) -> torch.Tensor:
+    """(F, F) least-squares projection onto :func:`bspline_basis` (identity if num_ctrl = 0)."""
+    if not num_ctrl:
+        return torch.eye(future_steps)
+    b = bspline_basis(num_ctrl, future_steps)
+    return (b @ torch.linalg.solve(b.T @ b, b.T)).float()
+
+
 class MixerBlock(nn.Module):
     """x (..., P, d) -> (..., P, d): token-mixing MLP across P, then channel-mixing MLP."""
 
@@ -80,6 +123,9 @@ class AnchorOrientedDecoder(nn.Module):
         self.p = f // cfg.decoder_patch
         self.register_buffer('interp', interpolation_matrix(cfg.anchor_steps, f),
                              persistent=False)                               # (F, A)
+        self.smooth = bool(cfg.smooth_basis)
+        self.register_buffer('smoother', smoothing_matrix(cfg.smooth_basis, f),
+                             persistent=False)                               # (F, F)
         self.anchor_head = mlp(d, d, a * 2) if a else None
         self.token_in = nn.Linear(d, d)
         self.patch_emb = nn.Parameter(torch.zeros(self.p, d))
@@ -117,6 +163,8 @@ class AnchorOrientedDecoder(nn.Module):
         out = self.head(tokens).view(b, n, k, self.p, self.patch, 4)            # (B,N,K,P,patch,4)
         out = out.reshape(b, n, k, self.f, 4)
         loc = prior + out[..., :2]
+        if self.smooth:
+            loc = torch.einsum('fg,bnkgc->bnkfc', self.smoother, loc)
         scale = F.elu(out[..., 2:]) + 1.0 + 1e-3
         logits = self.prob(tokens.mean(dim=-2)).squeeze(-1)                     # (B,N,K)
         return {'loc': loc, 'scale': scale, 'logits': logits, 'anchors': anchors}

@@ -40,3 +40,33 @@ def knn(dist: torch.Tensor, mask: torch.Tensor, k: int) -> tuple[torch.Tensor, t
         return idx, mask.clone()
     val, idx = torch.topk(d, k, dim=-1, largest=False, sorted=False)
     return idx, torch.isfinite(val)
+
+
+def step_headings(pos: torch.Tensor, valid: torch.Tensor, theta: torch.Tensor, lookback: int,
+                  min_motion: float, mode: str = 'auto') -> torch.Tensor:
+    """Heading of every agent at every step, from that step and its past only (causal).
+
+    Direction of motion from the latest earlier observed step at most ``lookback`` steps back
+    that is at least ``min_motion`` away ('motion'; 0 where there is none), the recorded heading
+    ``theta`` ('theta'), or motion with ``theta`` as fallback ('auto', robust to the roadside
+    heading flips of the dataset). Causal, so the heading of step s is the same whichever later
+    frame uses it: the per-step encodings that depend on it can be cached (``streaming.py``).
+
+    pos (..., T, 2), valid (..., T) bool, theta (..., T) -> (..., T) [rad].
+    """
+    t = pos.shape[-2]
+    h = min(int(lookback), t - 1)
+    if mode == 'theta' or h <= 0:
+        return theta if mode != 'motion' else torch.zeros_like(theta)
+    padp = torch.nn.functional.pad(pos, (0, 0, h, 0))                          # (..., h+T, 2)
+    padv = torch.nn.functional.pad(valid, (h, 0))                              # (..., h+T)
+    # lag l = 1..h: position / validity of step s - l, stacked on a new last-but-one dim.
+    past = torch.stack([padp[..., h - lag:h - lag + t, :] for lag in range(1, h + 1)], dim=-2)
+    pval = torch.stack([padv[..., h - lag:h - lag + t] for lag in range(1, h + 1)], dim=-1)
+    d = pos[..., None, :] - past                                               # (..., T, h, 2)
+    ok = valid[..., None] & pval & (d.norm(dim=-1) >= min_motion)              # (..., T, h)
+    first = torch.argmax(ok.to(torch.uint8), dim=-1, keepdim=True)            # smallest lag
+    dsel = torch.gather(d, -2, first[..., None].expand(*first.shape, 2)).squeeze(-2)
+    motion = torch.atan2(dsel[..., 1], dsel[..., 0])
+    fallback = theta if mode == 'auto' else torch.zeros_like(theta)
+    return torch.where(ok.any(dim=-1), motion, fallback)

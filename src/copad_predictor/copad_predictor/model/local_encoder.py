@@ -1,19 +1,30 @@
 """PTA-based scene encoder of one view: per-step heterogeneous graph attention + PTA + pooling.
 
-For every history step t a graph is built over the agents observed at t (agent-agent edges within
-``agent_radius``, nearest ``max_agent_neighbors``) and between those agents and the lane vectors
-(within ``lane_radius``, nearest ``max_lane_neighbors``). Everything is expressed in the centre
-agent's own frame (origin at its last observed position, x axis along its frame heading), so the
-encoding is invariant to rotating / translating the whole scene:
+Step-centric frames (what makes the per-step encodings cacheable). Every history step s of agent
+i is encoded in the agent's own pose *at that step*: origin p_i,s, x axis theta_i,s (the causal
+per-step heading of :func:`~copad_predictor.model.geometry.step_headings`). So the encoding of
+step s depends only on what was observed up to s, never on the frame in which it is later used,
+and a live predictor can encode each step once and cache it (``streaming.py``; the paper: "the
+data from all past time steps are first cached"). Rotation/translation invariance is kept:
+everything a step sees is expressed relative to a pose of the scene itself.
 
-- node input of agent i at step t: displacement p_t - p_{t-1} and position p_t - p_frame, both
-  rotated by R_i^T (zeros where unobserved) + agent-type and step embeddings;
-- agent-agent edge i<-j at t: R_i^T (p_j,t - p_i,t) and (cos, sin) of theta_j - theta_i;
-- agent-lane edge i<-l at t: R_i^T (mid_l - p_i,t), R_i^T vec_l and the lane's one-hot attributes
-  (intersection, turn direction, traffic control, traffic-light state).
+- node input of agent i at step s: R_i,s^T (p_s - p_{s-1}) and whether p_{s-1} is observed,
+  + agent-type embedding;
+- agent-agent edge i<-j at s (agents observed at s, within ``agent_radius``, nearest
+  ``max_agent_neighbors``): R_i,s^T (p_j,s - p_i,s) and (cos, sin) of theta_j,s - theta_i,s;
+- agent-lane edge i<-l at s (the ``max_lane_neighbors`` lane vectors nearest p_i,s within
+  ``lane_radius``): R_i,s^T (mid_l - p_i,s), R_i,s^T vec_l and the lane's one-hot attributes
+  with its traffic-light state *at step s*.
 
-The per-step encodings d_t then go through PTA (``pta.py``) and a masked attention pooling over the
-observed steps, giving one embedding per agent.
+The per-step encodings d_s then go through PTA (``pta.py``, windows that only look back). The
+relation of step s to the current frame enters only in the temporal pooling, through a
+relative-pose encoding (as query-centric forecasters such as QCNet do): R_f^T (p_s - p_f),
+(cos, sin)(theta_s - theta_f) and the age of the step, in the agent frame f (origin = last
+observed position, x axis = ``frame_heading``), added to the pooling's keys and values.
+
+Shapes: B scenes, N agents, T history steps (T may exceed ``history_steps``: the extra oldest
+steps only serve as PTA / heading look-back, the pooling takes the last ``history_steps``),
+L lane vectors, k neighbours, d = step_dim.
 """
 from __future__ import annotations
 
@@ -22,18 +33,41 @@ from torch import nn
 
 from ..config import CoPADConfig
 from ..vocab import AGENT_TYPES
-from .geometry import knn, to_local
+from .geometry import knn, step_headings, to_local
 from .graph_attention import EdgeEmbedding, GraphAttention
 from .layers import FeedForward, masked_softmax, mlp
 from .map_encoder import LANE_EDGE_IN, LaneNodeEmbedding, lane_edge_attributes
 from .pta import PastTimeAttention
 
-#: Per-step agent input: displacement (2), position relative to the frame (2), displacement valid.
-STEP_INPUT_DIM = 5
+#: Per-step agent input: displacement since the previous step (2, own frame at s), its validity.
+STEP_INPUT_DIM = 3
+#: Relative pose of a history step in the current agent frame: position (2), heading (2), age.
+REL_POSE_DIM = 5
+#: Metres / seconds -> network units of the relative-pose encoding.
+REL_POSITION_SCALE = 0.1
+REL_AGE_SCALE = 0.2
+
+
+def relative_pose(pos: torch.Tensor, theta: torch.Tensor, frame_pos: torch.Tensor,
+                  frame_cos: torch.Tensor, frame_sin: torch.Tensor, age_s: torch.Tensor):
+    """Pose of each history step in the current agent frame.
+
+    pos (A, T, 2), theta (A, T), frame_pos (A, 2), frame_cos/sin (A,), age_s (T,) or (A, T)
+    seconds before the current frame -> (A, T, REL_POSE_DIM)."""
+    c, s = frame_cos[:, None], frame_sin[:, None]
+    rel = to_local(pos - frame_pos[:, None], c, s) * REL_POSITION_SCALE
+    ct, st = torch.cos(theta), torch.sin(theta)
+    dcos, dsin = ct * c + st * s, st * c - ct * s                               # theta_s - theta_f
+    age = (age_s if age_s.dim() == 2 else age_s.expand(pos.shape[0], -1)) * REL_AGE_SCALE
+    return torch.cat((rel, dcos[..., None], dsin[..., None], age[..., None].to(pos.dtype)), -1)
 
 
 class TemporalPooling(nn.Module):
-    """Masked multi-head attention pooling of (A, T, d) with a learned query -> (A, d)."""
+    """Masked multi-head attention pooling over the history steps with a learned query.
+
+    Keys / values = the step's own term (``project``: frame-independent, cacheable) + a term of
+    its relative pose to the current frame (``relative``). forward(kv (A,T,2,h,c), rel (A,T,
+    REL_POSE_DIM), valid (A,T)) -> (A, d)."""
 
     def __init__(self, dim: int, num_heads: int, dropout: float, ffn_ratio: int):
         super().__init__()
@@ -41,27 +75,35 @@ class TemporalPooling(nn.Module):
         self.query = nn.Parameter(torch.zeros(dim))
         self.norm = nn.LayerNorm(dim)
         self.kv = nn.Linear(dim, 2 * dim)
+        self.rel = mlp(REL_POSE_DIM, dim, 2 * dim)
         self.q = nn.Linear(dim, dim)
         self.out = nn.Linear(dim, dim)
         self.ffn = FeedForward(dim, ffn_ratio, dropout)
 
-    def forward(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        a, t, d = x.shape
+    def project(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., d) step encodings -> (..., 2, h, c), independent of the frame."""
+        return self.kv(self.norm(x)).unflatten(-1, (2, self.heads, self.head_dim))
+
+    def forward(self, kv: torch.Tensor, rel: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        a, t = valid.shape
         h, c = self.heads, self.head_dim
-        k, v = self.kv(self.norm(x)).view(a, t, 2, h, c).unbind(2)            # (A, T, h, c)
+        kv = kv + self.rel(rel).view(a, t, 2, h, c)
+        k, v = kv.unbind(2)                                                     # (A, T, h, c)
         q = self.q(self.query).view(h, c) * c ** -0.5
         score = torch.einsum('hc,athc->aht', q, k)                              # (A, h, T)
         attn = masked_softmax(score, valid[:, None, :])
-        pooled = torch.einsum('aht,athc->ahc', attn, v).reshape(a, d)
+        pooled = torch.einsum('aht,athc->ahc', attn, v).reshape(a, h * c)
         return self.ffn(self.out(pooled))
 
 
 class LocalEncoder(nn.Module):
     """Encoder of one view.
 
-    forward(pos (B,N,T,2), valid (B,N,T), frame_pos (B,N,2), cos, sin (B,N), agent_type (B,N),
-            agent_mask (B,N), lane_pos (B,L,2), lane_vec (B,L,2), lane_attr (B,L,4),
-            lane_mask (B,L)) -> (B, N, hidden_dim), zero for agents unobserved in this view.
+    forward(pos (B,N,T,2), valid (B,N,T), heading (B,N,T) recorded, frame_pos (B,N,2), cos, sin
+            (B,N), agent_type (B,N), agent_mask (B,N), lane_pos (B,L,2), lane_vec (B,L,2),
+            lane_attr (B,L,4), lane_light (B,L,T), lane_mask (B,L))
+      -> (B, N, hidden_dim), zero for agents unobserved in this view
+      [, with ``return_cache``: the per-step intermediates the streaming encoder caches].
     """
 
     def __init__(self, cfg: CoPADConfig):
@@ -70,7 +112,6 @@ class LocalEncoder(nn.Module):
         self.cfg = cfg
         self.input = mlp(STEP_INPUT_DIM, d, d)
         self.type_emb = nn.Embedding(len(AGENT_TYPES), d)
-        self.step_emb = nn.Parameter(torch.zeros(cfg.history_steps, d))
         self.lane_nodes = LaneNodeEmbedding(d)
         self.aa_edge = EdgeEmbedding(4, e)
         self.al_edge = EdgeEmbedding(LANE_EDGE_IN, e)
@@ -84,23 +125,20 @@ class LocalEncoder(nn.Module):
         self.pool = TemporalPooling(d, cfg.num_heads, cfg.dropout, cfg.ffn_ratio)
         self.out = nn.Sequential(nn.Linear(d, cfg.hidden_dim), nn.LayerNorm(cfg.hidden_dim))
 
-    # ------------------------------------------------------------------------------ inputs
-    def step_inputs(self, pos, valid, frame_pos, cos, sin):
-        """(B,N,T,STEP_INPUT_DIM) rotation/translation invariant per-step agent features."""
-        c, s = cos[:, :, None], sin[:, :, None]                                # (B, N, 1)
-        disp = torch.zeros_like(pos)
-        disp[:, :, 1:] = pos[:, :, 1:] - pos[:, :, :-1]
-        dvalid = torch.zeros_like(valid)
-        dvalid[:, :, 1:] = valid[:, :, 1:] & valid[:, :, :-1]
-        disp = to_local(disp, c, s) * dvalid[..., None]
-        rel = to_local(pos - frame_pos[:, :, None], c, s) * valid[..., None]
-        return torch.cat((disp, rel, dvalid[..., None].to(pos.dtype)), dim=-1)
+    # ------------------------------------------------------------------------------ headings
+    def headings(self, pos, valid, heading):
+        """Causal per-step headings (B,N,T) (see ``geometry.step_headings``)."""
+        cfg = self.cfg
+        return step_headings(pos, valid, heading, cfg.heading_lookback,
+                             cfg.min_motion_for_heading, cfg.frame_heading) * valid
 
-    def agent_edges(self, pos_t, valid_t, cos, sin):
+    # ------------------------------------------------------------------------------ edges
+    def agent_edges(self, pos_t, valid_t, cos_t, sin_t):
         """Per-step agent-agent neighbourhoods, groups = (scene, step).
 
-        pos_t (B,T,N,2), valid_t (B,T,N) -> index (B*T, N, k) local to the group (None when all
-        N agents are candidates), mask (B*T, N, k), edge attributes (B*T, N, k, 4).
+        pos_t (B,T,N,2), valid_t, cos_t, sin_t (B,T,N) (each agent's own heading at that step)
+        -> index (B*T, N, k) local to the group (None when all N agents are candidates), mask
+        (B*T, N, k), edge attributes (B*T, N, k, 4).
         """
         b, t, n, _ = pos_t.shape
         diff = pos_t[:, :, None, :, :] - pos_t[:, :, :, None, :]               # (B,T,N_i,N_j,2)
@@ -111,69 +149,108 @@ class LocalEncoder(nn.Module):
         idx, mask = knn(dist, cand, self.cfg.max_agent_neighbors)              # (B,T,N,k)
         k = idx.shape[-1]
         rel = torch.gather(diff, 3, idx[..., None].expand(b, t, n, k, 2))      # (B,T,N,k,2)
-        ci, si = cos[:, None, :, None], sin[:, None, :, None]                  # (B,1,N,1)
-        cj = torch.gather(cos[:, None, None, :].expand(b, t, n, n), 3, idx)    # (B,T,N,k)
-        sj = torch.gather(sin[:, None, None, :].expand(b, t, n, n), 3, idx)
+        ci, si = cos_t[..., None], sin_t[..., None]                            # (B,T,N,1)
+        cj = torch.gather(cos_t[:, :, None, :].expand(b, t, n, n), 3, idx)     # (B,T,N,k)
+        sj = torch.gather(sin_t[:, :, None, :].expand(b, t, n, n), 3, idx)
         attr = torch.cat((to_local(rel, ci, si),
                           torch.stack((cj * ci + sj * si, sj * ci - cj * si), dim=-1)), -1)
         index = None if k == n else idx.reshape(b * t, n, k)
         return index, mask.reshape(b * t, n, k), attr.reshape(b * t, n, k, 4)
 
-    def lane_edges(self, pos, valid, cos, sin, lane_pos, lane_vec, lane_attr, lane_mask):
-        """Agent-lane neighbourhoods, groups = agents, queries = history steps.
+    def lane_edges(self, pos, valid, cos_s, sin_s, lane_pos, lane_vec, lane_attr, lane_light,
+                   lane_mask):
+        """Per-step agent-lane neighbourhoods: at step s, agent i's ``max_lane_neighbors``
+        nearest lane vectors within ``lane_radius`` of p_i,s.
 
-        Each agent keeps the ``max_lane_neighbors`` lane vectors closest to its observed
-        history (within ``lane_radius``); at step t an edge exists when the agent is observed and
-        the lane lies within ``lane_radius`` of its position at t.
-        pos (B,N,T,2), valid (B,N,T) -> lane index (B, N, k) into the scene's lanes, mask
-        (B*N, T, k), edge attributes (B*N, T, k, LANE_EDGE_IN).
+        pos (B,N,T,2), valid / cos_s / sin_s (B,N,T), lane_light (B,L,T) -> lane index
+        (B,N,T,k) into the flattened (B*L) lanes, mask (B,N,T,k), attributes (B,N,T,k,E).
         """
         b, n, t, _ = pos.shape
         lanes = lane_pos.shape[1]
-        r = self.cfg.lane_radius
         dist = torch.cdist(pos.reshape(b, n * t, 2), lane_pos).view(b, n, t, lanes)
-        dist = dist.masked_fill(~(valid[..., None] & lane_mask[:, None, None, :]), float('inf'))
-        near = dist.amin(dim=2)                                                # (B,N,L)
-        idx, sel = knn(near, near <= r, self.cfg.max_lane_neighbors)           # (B,N,k)
+        cand = valid[..., None] & lane_mask[:, None, None, :] & (dist <= self.cfg.lane_radius)
+        idx, mask = knn(dist, cand, self.cfg.max_lane_neighbors)               # (B,N,T,k)
         k = idx.shape[-1]
-        step_dist = torch.gather(dist, 3, idx[:, :, None, :].expand(b, n, t, k))
-        mask = sel[:, :, None, :] & (step_dist <= r)                           # (B,N,T,k)
-        flat = idx + (torch.arange(b, device=pos.device) * lanes).view(b, 1, 1)
-        lp = lane_pos.reshape(-1, 2)[flat]                                     # (B,N,k,2)
+        flat = idx + (torch.arange(b, device=pos.device) * lanes).view(b, 1, 1, 1)
+        mid = lane_pos.reshape(-1, 2)[flat]                                    # (B,N,T,k,2)
         vec = lane_vec.reshape(-1, 2)[flat]
-        attr = lane_attr.reshape(-1, lane_attr.shape[-1])[flat]                # (B,N,k,4)
-        c, s = cos[:, :, None, None], sin[:, :, None, None]                    # (B,N,1,1)
-        rel = lp[:, :, None] - pos[:, :, :, None]                              # (B,N,T,k,2)
-        edge = lane_edge_attributes(rel, vec[:, :, None].expand(b, n, t, k, 2),
-                                    attr[:, :, None].expand(b, n, t, k, attr.shape[-1]), c, s)
-        return flat, mask.reshape(b * n, t, k), edge.reshape(b * n, t, k, LANE_EDGE_IN)
+        static = lane_attr[..., :-1].reshape(-1, lane_attr.shape[-1] - 1)[flat]  # (B,N,T,k,3)
+        # light state of each neighbour lane at the edge's own step
+        steps = torch.arange(t, device=pos.device).view(1, 1, t, 1).expand(b, n, t, k)
+        light = lane_light.reshape(b * lanes, -1)[flat, steps + (lane_light.shape[-1] - t)]
+        attr = torch.cat((static, light[..., None]), dim=-1)
+        c, s = cos_s[..., None], sin_s[..., None]                              # (B,N,T,1)
+        edge = lane_edge_attributes(mid - pos[:, :, :, None], vec, attr, c, s)
+        return flat, mask, edge
+
+    # ------------------------------------------------------------------------------ stages
+    def encode_steps(self, pos, prev_pos, valid, prev_valid, theta, agent_type, lane_pos,
+                     lane_vec, lane_attr, lane_light, lane_mask) -> torch.Tensor:
+        """Per-step graph encodings d_s (B,N,T,d) of the given steps, each in its own pose.
+
+        The same code encodes a whole history (training, full recompute) and the newest step of
+        a live stream (T = 1, ``streaming.py``): a step only uses its own positions, its
+        predecessor's, its heading and the lanes / lights of its time."""
+        b, n, t, _ = pos.shape
+        d = self.cfg.step_dim
+        cos_s, sin_s = torch.cos(theta), torch.sin(theta)                       # (B,N,T)
+        dvalid = valid & prev_valid
+        disp = to_local(pos - prev_pos, cos_s, sin_s) * dvalid[..., None]
+        x = self.input(torch.cat((disp, dvalid[..., None].to(pos.dtype)), dim=-1))
+        x = x + self.type_emb(agent_type)[:, :, None]                           # (B,N,T,d)
+        tr = lambda z: z.transpose(1, 2)                                         # noqa: E731
+        aa_idx, aa_mask, aa_attr = self.agent_edges(tr(pos), tr(valid), tr(cos_s), tr(sin_s))
+        lane_idx, al_mask, al_attr = self.lane_edges(pos, valid, cos_s, sin_s, lane_pos,
+                                                     lane_vec, lane_attr, lane_light, lane_mask)
+        aa_e = self.aa_edge(aa_attr)                                            # (BT, N, k, e)
+        # Agent-lane attention only for the observed agent-steps (one query, k lanes each).
+        rows = valid.reshape(-1).nonzero().squeeze(-1)                          # (G,)
+        k = lane_idx.shape[-1]
+        al_e = self.al_edge(al_attr.reshape(b * n * t, k, -1)[rows])[:, None]   # (G, 1, k, e)
+        al_mask = al_mask.reshape(b * n * t, k)[rows][:, None]                  # (G, 1, k)
+        lane_rows = lane_idx.reshape(b * n * t, k)[rows]                        # (G, k)
+        lane_x = self.lane_nodes(lane_vec, lane_attr)                           # (B*L, d)
+        for aa, al in zip(self.aa_layers, self.al_layers):
+            x = tr(x).reshape(b * t, n, d)
+            x = aa(x, x, aa_mask, aa_e, aa_idx)
+            x = tr(x.view(b, t, n, d)).reshape(b * n * t, d)
+            lane_kv = al.project_src(lane_x)[lane_rows]                         # (G, k, 2, h, c)
+            upd = al(x[rows][:, None], None, al_mask, al_e, src_kv=lane_kv)[:, 0]
+            x = x.index_copy(0, rows, upd).view(b, n, t, d)
+        return x
+
+    def pooled(self, kv, rel, valid):
+        """Agent embeddings (A, hidden) from the pooled steps' cached terms."""
+        return self.out(self.pool(kv, rel, valid))
 
     # ------------------------------------------------------------------------------ forward
-    def forward(self, pos, valid, frame_pos, cos, sin, agent_type, agent_mask,
-                lane_pos, lane_vec, lane_attr, lane_mask) -> torch.Tensor:
+    def forward(self, pos, valid, heading, frame_pos, cos, sin, agent_type, agent_mask,
+                lane_pos, lane_vec, lane_attr, lane_light, lane_mask, return_cache: bool = False):
         b, n, t, _ = pos.shape
         d = self.cfg.step_dim
         valid = valid & agent_mask[:, :, None]
-        x = self.input(self.step_inputs(pos, valid, frame_pos, cos, sin))       # (B,N,T,d)
-        x = x + self.type_emb(agent_type)[:, :, None] + self.step_emb[:t]
-        # ---- per-step graphs: agent-agent in groups (B*T, N), agent-lane in groups (B*N, T)
-        pos_t, valid_t = pos.transpose(1, 2), valid.transpose(1, 2)             # (B,T,N,.)
-        aa_idx, aa_mask, aa_attr = self.agent_edges(pos_t, valid_t, cos, sin)
-        lane_idx, al_mask, al_attr = self.lane_edges(pos, valid, cos, sin, lane_pos, lane_vec,
-                                                     lane_attr, lane_mask)
-        aa_e = self.aa_edge(aa_attr)                                            # (BT, N, k, e)
-        al_e = self.al_edge(al_attr)                                            # (BN, T, k, e)
-        lane_x = self.lane_nodes(lane_vec, lane_attr)                           # (B*L, d)
-        x = x.reshape(b * n, t, d)
-        for aa, al in zip(self.aa_layers, self.al_layers):
-            x = x.view(b, n, t, d).transpose(1, 2).reshape(b * t, n, d)
-            x = aa(x, x, aa_mask, aa_e, aa_idx)
-            x = x.view(b, t, n, d).transpose(1, 2).reshape(b * n, t, d)
-            lane_kv = al.project_src(lane_x)[lane_idx].flatten(0, 1)            # (BN, k, 2, h, c)
-            x = al(x, None, al_mask, al_e, src_kv=lane_kv)
+        theta = self.headings(pos, valid, heading)                              # (B,N,T)
+        prev_pos = torch.cat((pos[:, :, :1], pos[:, :, :-1]), dim=2)
+        prev_valid = torch.cat((torch.zeros_like(valid[:, :, :1]), valid[:, :, :-1]), dim=2)
+        x = self.encode_steps(pos, prev_pos, valid, prev_valid, theta, agent_type, lane_pos,
+                              lane_vec, lane_attr, lane_light, lane_mask)
         # ---- PTA over time, groups (B*N, T)
+        x = x.reshape(b * n, t, d)
         v = valid.reshape(b * n, t)
+        pta_kv = []
         for layer in self.pta_layers:
-            x = layer(x, v)
-        h = self.out(self.pool(x, v)).view(b, n, -1)                            # (B,N,hidden)
-        return h * valid.any(dim=-1, keepdim=True).to(h.dtype)
+            x, kv = layer(x, v, return_kv=True)
+            pta_kv.append(kv)
+        # ---- pooling over the last history_steps steps, relative to the current frame
+        tp = min(t, self.cfg.history_steps)
+        step_s = 0.1
+        age = torch.arange(tp - 1, -1, -1, device=pos.device, dtype=pos.dtype) * step_s
+        kvx = self.pool.project(x[:, -tp:])                                     # (BN,Tp,2,h,c)
+        rel = relative_pose(pos[:, :, -tp:].reshape(b * n, tp, 2), theta[:, :, -tp:].reshape(
+            b * n, tp), frame_pos.reshape(b * n, 2), cos.reshape(-1), sin.reshape(-1), age)
+        vp = v[:, -tp:]
+        h = self.pooled(kvx, rel, vp).view(b, n, -1)                            # (B,N,hidden)
+        h = h * vp.view(b, n, tp).any(dim=-1, keepdim=True).to(h.dtype)
+        if not return_cache:
+            return h
+        return h, {'theta': theta, 'pta_kv': pta_kv, 'pool_kv': kvx, 'valid': valid}

@@ -16,22 +16,31 @@ from .geometry import to_local
 from .layers import mlp
 
 
+#: One-hot width of the static lane attributes (all of ``LANE_ATTRS`` but the light).
+STATIC_ONEHOT_DIM = sum(n for _, n in LANE_ATTRS[:-1])
+
+
 def lane_onehot(attr: torch.Tensor) -> torch.Tensor:
-    """(..., 4) long lane attributes -> (..., LANE_ONEHOT_DIM) float one-hot."""
-    parts = [F.one_hot(attr[..., i].clamp(0, n - 1), n) for i, (_, n) in enumerate(LANE_ATTRS)]
+    """(..., A) long lane attributes (the first A of ``LANE_ATTRS``) -> (..., sum n) one-hot."""
+    parts = [F.one_hot(attr[..., i].clamp(0, n - 1), n)
+             for i, (_, n) in enumerate(LANE_ATTRS[:attr.shape[-1]])]
     return torch.cat(parts, dim=-1).float()
 
 
 class LaneNodeEmbedding(nn.Module):
-    """(B, L) lanes -> (B*L, d) node features from [length, one-hot attributes]."""
+    """(B, L) lanes -> (B*L, d) node features from [length, one-hot static attributes].
+
+    The traffic-light state is not a node feature: it changes over time and acts on the
+    agent-lane edges of each step instead (with the state at that step), so a lane node is the
+    same at every step and every frame."""
 
     def __init__(self, dim: int):
         super().__init__()
-        self.net = mlp(1 + LANE_ONEHOT_DIM, dim, dim)
+        self.net = mlp(1 + STATIC_ONEHOT_DIM, dim, dim)
 
     def forward(self, lane_vec: torch.Tensor, lane_attr: torch.Tensor) -> torch.Tensor:
         length = lane_vec.norm(dim=-1, keepdim=True)                       # (B, L, 1)
-        feat = torch.cat((length, lane_onehot(lane_attr)), dim=-1)          # (B, L, 1 + 12)
+        feat = torch.cat((length, lane_onehot(lane_attr[..., :-1])), dim=-1)  # (B, L, 1 + 8)
         return self.net(feat).flatten(0, 1)                                 # (B*L, d)
 
 
@@ -44,7 +53,8 @@ def lane_edge_attributes(rel: torch.Tensor, vec: torch.Tensor, attr: torch.Tenso
     """Agent-lane edge attributes in the centre agent's frame.
 
     rel: (..., 2) lane midpoint minus agent position (scene frame); vec: (..., 2) lane vector;
-    attr: (..., 4) long; cos/sin: the centre agent's frame, broadcastable to (...).
+    attr: (..., 4) long (static attributes + the light state at the edge's step); cos/sin: the
+    centre agent's frame at that step, broadcastable to (...).
     Returns (..., LANE_EDGE_IN).
     """
     return torch.cat((to_local(rel, cos, sin), to_local(vec, cos, sin), lane_onehot(attr)), -1)

@@ -1,0 +1,355 @@
+"""Streaming inference == the full forward on the same history, case by case.
+
+A random stream (agents on a small lane map, random motion, appearing / vanishing, gaps, light
+changes) is fed frame by frame to a :class:`LivePredictor` with a streaming forecaster. The
+reference is the batched full forward of the same model over the *same history*: every step of
+every agent since the stream started (or since the cache was last rebuilt, when a rebuild is
+expected), with per-step light states, the same agents active. Locations must agree to 1e-4 m,
+probabilities to 1e-5 (float32).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from copad_dataset.scene import HDMap, LaneSegmentData
+from copad_msgs_py.arrays import TrackArrays
+from copad_predictor.config import tiny_config
+from copad_predictor.data.features import build_inputs_from_histories, lane_vectors_world
+from copad_predictor.inference import Forecaster
+from copad_predictor.live import LivePredictor
+from copad_predictor.model import CoPAD
+from copad_predictor.predict import outputs_to_scene
+
+STEP_NS = 100_000_000
+T0 = 1_626_000_000 * 1_000_000_000
+#: float32: the same full forward with its scene origin moved by 30 m already differs by ~2e-5 m
+#: on these random-weight models; the summation order of the band (full) and one-step (streaming)
+#: PTA adds the rest. The shipped checkpoint is held to 1e-4 m (test_shipped_checkpoint_streams).
+LOC_TOL = 2e-4
+PROB_TOL = 1e-5
+
+
+def small_map(offset=(0.0, 0.0), seed=0) -> HDMap:
+    rng = np.random.default_rng(seed)
+    lanes = {}
+    for i in range(6):
+        y = -15.0 + 6.0 * i
+        x = np.linspace(-60, 60, 13) + offset[0]
+        pts = np.stack((x, np.full_like(x, y + offset[1]) + rng.normal(0, 0.2, x.shape)), 1)
+        lanes[f'h{i}'] = LaneSegmentData(lane_id=f'h{i}', centerline=pts, is_intersection=i % 2 == 0,
+                                         turn_direction=('NONE', 'LEFT', 'RIGHT')[i % 3],
+                                         has_traffic_control=i < 3)
+        lanes[f'v{i}'] = LaneSegmentData(lane_id=f'v{i}', centerline=pts[:, ::-1].copy(),
+                                         is_intersection=False, turn_direction='NONE',
+                                         has_traffic_control=True)
+    return HDMap(map_id=f'test{seed}', lanes=lanes)
+
+
+class Stream:
+    """Random agents: constant-turn-rate motion, births, deaths, gaps; lights per step."""
+
+    def __init__(self, seed: int, agents: int = 8, steps: int = 80, gap_rate: float = 0.05,
+                 birth_late: bool = True, deaths: bool = True):
+        rng = np.random.default_rng(seed)
+        self.steps = steps
+        self.tracks = {}
+        for a in range(agents):
+            start = int(rng.integers(0, steps // 2)) if birth_late and a % 2 else 0
+            end = int(rng.integers(start + 5, steps + 1)) if deaths and a % 3 == 2 else steps
+            p = rng.uniform(-30, 30, 2)
+            speed = rng.uniform(0.0, 12.0) if a % 4 else 0.0          # some stand still
+            yaw, rate = rng.uniform(-np.pi, np.pi), rng.normal(0, 0.1)
+            obs = {}
+            for k in range(start, end):
+                yaw += rate * 0.1
+                p = p + speed * 0.1 * np.array([np.cos(yaw), np.sin(yaw)])
+                if rng.random() >= gap_rate:
+                    obs[k] = (p + rng.normal(0, 0.05, 2), yaw + rng.normal(0, 0.05))
+            self.tracks[100 + a] = (int(a % 4), obs)
+        self.lights = []
+        for k in range(steps):
+            self.lights.append({f'h{i}': ('RED', 'GREEN', 'YELLOW')[(k // 15 + i) % 3]
+                                for i in range(3)})
+
+    def frame(self, k: int) -> TrackArrays:
+        ids, pos, hd, ty = [], [], [], []
+        for tid, (typ, obs) in self.tracks.items():
+            if k in obs:
+                ids.append(tid)
+                pos.append(obs[k][0])
+                hd.append(obs[k][1])
+                ty.append(typ)
+        n = len(ids)
+        f = TrackArrays.empty(n, stamp_ns=T0 + k * STEP_NS)
+        f.id[:] = ids
+        f.type[:] = ty
+        if n:
+            f.position[:, :2] = np.array(pos)
+            f.heading[:] = hd
+        return f
+
+
+def _model(seed=0, **changes):
+    torch.manual_seed(seed)
+    cfg = tiny_config(max_lane_vectors=10_000, **changes)
+    return CoPAD(cfg).eval(), cfg
+
+
+def reference(model, cfg, frames: list[TrackArrays], lights: list[dict], hd_map, active_ids):
+    """Full forward over all of ``frames`` (oldest first) for the agents ``active_ids``."""
+    t = max(cfg.history_steps, len(frames))
+    pad = t - len(frames)
+    ids = sorted({int(i) for f in frames for i in f.id.tolist()})
+    row = {a: i for i, a in enumerate(ids)}
+    pos = np.zeros((len(ids), t, 2))
+    hd = np.zeros((len(ids), t))
+    val = np.zeros((len(ids), t), bool)
+    typ = np.zeros(len(ids), np.int64)
+    for j, f in enumerate(frames):
+        for i, tid in enumerate(f.id.tolist()):
+            r = row[int(tid)]
+            pos[r, pad + j] = f.position[i, :2]
+            hd[r, pad + j] = f.heading[i]
+            val[r, pad + j] = True
+            typ[r] = f.type[i]
+    light_seq = [lights[0]] * pad + list(lights)
+    origin = frames[-1].position[:, :2].mean(axis=0)
+    vectors = lane_vectors_world(hd_map.lanes.values(), cfg.lane_vector_length)
+    batch = build_inputs_from_histories([str(i) for i in ids], typ, pos, val, hd, None, light_seq,
+                                        origin, cfg, lane_vectors=vectors, keep_steps=t)
+    kept = batch.meta[0]['agent_ids']
+    rows = [kept.index(str(a)) for a in active_ids]
+    act = torch.zeros(batch.agent_mask.shape, dtype=torch.bool)
+    act[0, rows] = True
+    with torch.inference_mode():
+        res = outputs_to_scene(model(batch, act), batch)
+    return (res['loc'][0, rows].double().numpy() + origin, res['probs'][0, rows].double().numpy())
+
+
+def run_stream(model, cfg, stream: Stream, hd_map, steps=None, live=None, start=0,
+               check_every=1, ref_start=None, skip_predict=()):
+    """Feed frames start..steps-1; at checked frames compare with the reference over
+    frames ref_start..k (default: the stream start). Returns (live, checked frames, max errs)."""
+    steps = stream.steps if steps is None else steps
+    live = live or LivePredictor(Forecaster.from_model(model, cfg, streaming=True))
+    ref_start = start if ref_start is None else ref_start
+    errs, checked = [0.0, 0.0], 0
+    for k in range(start, steps):
+        live.add_frame(stream.frame(k))
+        if k in skip_predict:
+            continue
+        pred, reason = live.predict(hd_map, stream.lights[k])
+        assert reason == '', reason
+        if (k - start) % check_every or not len(pred):
+            continue
+        frames = [stream.frame(j) for j in range(ref_start, k + 1)]
+        loc, prob = reference(model, cfg, frames, stream.lights[ref_start:k + 1], hd_map,
+                              pred.track_id.tolist())
+        order = np.argsort(-prob, axis=1, kind='stable')
+        loc = np.take_along_axis(loc, order[:, :, None, None], 1)
+        prob = np.take_along_axis(prob, order, 1)
+        errs[0] = max(errs[0], float(np.abs(pred.positions - loc).max()))
+        errs[1] = max(errs[1], float(np.abs(pred.probability - prob).max()))
+        checked += 1
+    return live, checked, errs
+
+
+@pytest.fixture(scope='module')
+def tiny_model():
+    return _model(0)
+
+
+def _assert_close(errs):
+    print('max abs error: locations %.2e m, probabilities %.2e' % tuple(errs))
+    assert errs[0] <= LOC_TOL and errs[1] <= PROB_TOL, errs
+
+
+def test_appearing_vanishing_and_gaps(tiny_model):
+    model, cfg = tiny_model
+    hd_map = small_map()
+    live, checked, errs = run_stream(model, cfg, Stream(1, agents=10, steps=45, gap_rate=0.1),
+                                     hd_map, check_every=4)
+    assert checked >= 10
+    _assert_close(errs)
+    s = live.forecaster.stream.stats
+    assert s.rebuilds == 1 and s.reasons == {'first frame': 1}     # only the start
+
+
+def test_window_slides_past_history(tiny_model):
+    """80 frames: steps leave the 50-step window; the reference sees the whole stream (the
+    steps before the window are what the oldest pooled steps' PTA windows looked back to)."""
+    model, cfg = tiny_model
+    live, checked, errs = run_stream(model, cfg, Stream(2, agents=8, steps=80), small_map(),
+                                     check_every=10)
+    assert checked >= 7
+    _assert_close(errs)
+    assert live.forecaster.stream.stats.rebuilds == 1
+
+
+def test_zero_and_one_agent(tiny_model):
+    """One agent; at step 20 a frame with no agent at all (the agent's step is missing)."""
+    model, cfg = tiny_model
+    stream = Stream(3, agents=1, steps=35, gap_rate=0.0, birth_late=False)
+    del stream.tracks[100][1][20]
+    assert len(stream.frame(20)) == 0
+    live, checked, errs = run_stream(model, cfg, stream, small_map(), check_every=1)
+    assert checked == 33           # every frame but the first (1 step) and the empty one
+    _assert_close(errs)
+    assert live.forecaster.stream.stats.rebuilds == 1
+
+
+def test_track_id_reused_after_vanishing(tiny_model):
+    """An id that vanished (and was forgotten) comes back as another agent elsewhere."""
+    model, cfg = tiny_model
+    stream = Stream(4, agents=4, steps=70, gap_rate=0.0, birth_late=False)
+    typ, obs = stream.tracks[101]
+    for k in list(obs):
+        if 10 <= k < 66:
+            del obs[k]
+    for k in range(66, 70):
+        obs[k] = (np.array([40.0, 40.0]) + 0.5 * (k - 66), 0.3)
+    live, checked, errs = run_stream(model, cfg, stream, small_map(), check_every=4)
+    _assert_close(errs)
+    assert checked >= 10
+
+
+def test_new_map_rebuilds(tiny_model):
+    model, cfg = tiny_model
+    stream = Stream(5, agents=6, steps=40)
+    map_a, map_b = small_map(seed=1), small_map(offset=(3.0, 1.0), seed=2)
+    live = LivePredictor(Forecaster.from_model(model, cfg, streaming=True))
+    run_stream(model, cfg, stream, map_a, steps=20, live=live)
+    # the same stream continues on another map: the cache is rebuilt from the 5 s buffer, so the
+    # reference is the full forward over the buffer with the new map
+    live, checked, errs = run_stream(model, cfg, stream, map_b, steps=40, live=live, start=20,
+                                     ref_start=0)
+    s = live.forecaster.stream.stats
+    assert s.reasons.get('new map') == 1
+    _assert_close(errs)
+    assert checked >= 15
+
+
+def test_traffic_light_changes_need_no_rebuild(tiny_model):
+    model, cfg = tiny_model
+    stream = Stream(6, agents=6, steps=50)            # lights change every 15 steps
+    live, checked, errs = run_stream(model, cfg, stream, small_map(), check_every=5)
+    _assert_close(errs)
+    assert live.forecaster.stream.stats.rebuilds == 1
+    # and the lights matter: the same stream with all lights unknown predicts differently
+    dark = Stream(6, agents=6, steps=50)
+    dark.lights = [{} for _ in dark.lights]
+    live2, _, _ = run_stream(model, cfg, dark, small_map(), check_every=100)
+    a, _ = live.predict(small_map(), stream.lights[-1])
+    b, _ = live2.predict(small_map(), {})
+    assert np.abs(a.positions - b.positions).max() > 1e-4
+
+
+def test_backwards_stamps_reset(tiny_model):
+    model, cfg = tiny_model
+    stream = Stream(7, agents=6, steps=30)
+    live = LivePredictor(Forecaster.from_model(model, cfg, streaming=True))
+    run_stream(model, cfg, stream, small_map(), steps=30, live=live, check_every=100)
+    # the bag loops: stamps jump back to the start; history and cache restart with it
+    live, checked, errs = run_stream(model, cfg, stream, small_map(), steps=30, live=live,
+                                     start=0, check_every=3)
+    s = live.forecaster.stream.stats
+    assert s.resets == 1 and s.reasons.get('stamps went backwards') == 1
+    _assert_close(errs)
+    assert checked >= 8
+
+
+def test_scene_jump_forward_rebuilds(tiny_model):
+    model, cfg = tiny_model
+    stream = Stream(8, agents=6, steps=120)
+    live = LivePredictor(Forecaster.from_model(model, cfg, streaming=True))
+    run_stream(model, cfg, stream, small_map(), steps=20, live=live, check_every=100)
+    # 60 steps later: nothing of the buffer is left, the cache starts over from the new frames
+    live, checked, errs = run_stream(model, cfg, stream, small_map(), steps=100, live=live,
+                                     start=80, check_every=4)
+    _assert_close(errs)
+    assert live.forecaster.stream.stats.rebuilds >= 2
+
+
+def test_skipped_predictions_catch_up(tiny_model):
+    """The node's worker may skip frames: the next prediction encodes the missed steps. (The
+    lights of a skipped frame are taken as those of the next predicted frame, which is all the
+    node knows then: constant lights here, so the reference is exact.)"""
+    model, cfg = tiny_model
+    stream = Stream(9, agents=6, steps=40)
+    stream.lights = [stream.lights[0]] * len(stream.lights)
+    live, checked, errs = run_stream(model, cfg, stream, small_map(), check_every=1,
+                                     skip_predict=set(range(12, 40, 3)))
+    _assert_close(errs)
+    s = live.forecaster.stream.stats
+    assert s.rebuilds == 1 and checked >= 20
+
+
+def test_work_per_frame_does_not_grow_with_history(tiny_model):
+    """Encoded agent-steps per frame = agents in the frame, at step 10 as at step 70."""
+    model, cfg = tiny_model
+    stream = Stream(10, agents=5, steps=75, gap_rate=0.0, birth_late=False, deaths=False)
+    live = LivePredictor(Forecaster.from_model(model, cfg, streaming=True))
+    counts = {}
+    for k in range(75):
+        live.add_frame(stream.frame(k))
+        live.predict(small_map(), stream.lights[k])
+        counts[k] = live.forecaster.stream.stats.encoded_steps
+    assert counts[0] == 5                                # first frame: the rebuild of 1 step
+    assert all(counts[k] == 5 for k in range(1, 75)), counts
+    # the full forward encodes every buffered step
+    full = LivePredictor(Forecaster.from_model(model, cfg, streaming=False))
+    for k in range(60):
+        full.add_frame(stream.frame(k))
+    assert full.history.snapshot().valid.sum() == 5 * 50
+
+
+@pytest.mark.parametrize('changes', [dict(pta=False), dict(num_pta_layers=2, pta_kp=3),
+                                     dict(mode_attention=False, num_anchors=0),
+                                     dict(frame_heading='theta'), dict(smooth_basis=0)])
+def test_ablation_switches_stream(changes):
+    model, cfg = _model(1, **changes)
+    _, checked, errs = run_stream(model, cfg, Stream(11, agents=6, steps=60), small_map(),
+                                  check_every=6)
+    _assert_close(errs)
+    assert checked >= 8
+
+
+def test_inconsistent_history_rebuilds_and_is_counted(tiny_model):
+    """A second frame for the newest step (stamped 30 ms earlier, so the buffer overwrites that
+    step) changes a step the cache has encoded: rebuild, counted, and the output is the full
+    forward over the buffer as it now is."""
+    model, cfg = tiny_model
+    stream = Stream(12, agents=5, steps=30, gap_rate=0.0, birth_late=False, deaths=False)
+    live = LivePredictor(Forecaster.from_model(model, cfg, streaming=True))
+    hd_map = small_map()
+    run_stream(model, cfg, stream, hd_map, steps=30, live=live, check_every=100)
+    redo = stream.frame(29)
+    redo.stamp_ns -= 30_000_000
+    redo.position[:, 0] += 0.5
+    live.add_frame(redo)
+    pred, _ = live.predict(hd_map, stream.lights[29])
+    s = live.forecaster.stream.stats
+    assert s.rebuilds == 2 and s.last_rebuild_reason == 'positions differ from the cache'
+    frames = [stream.frame(j) for j in range(29)] + [redo]
+    loc, prob = reference(model, cfg, frames, stream.lights[:30], hd_map, pred.track_id.tolist())
+    order = np.argsort(-prob, axis=1, kind='stable')
+    loc = np.take_along_axis(loc, order[:, :, None, None], 1)
+    _assert_close([float(np.abs(pred.positions - loc).max()), 0.0])
+
+
+def test_streaming_and_full_node_paths_agree_within_window(tiny_model):
+    """Within the first 50 steps the node's full-recompute mode equals streaming."""
+    model, cfg = tiny_model
+    stream = Stream(13, agents=8, steps=45)
+    a = LivePredictor(Forecaster.from_model(model, cfg, streaming=True))
+    b = LivePredictor(Forecaster.from_model(model, cfg, streaming=False))
+    for k in range(45):
+        a.add_frame(stream.frame(k))
+        b.add_frame(stream.frame(k))
+        pa, _ = a.predict(small_map(), stream.lights[k])
+        pb, _ = b.predict(small_map(), stream.lights[k])
+        assert np.array_equal(pa.track_id, pb.track_id)
+        if len(pa):
+            assert np.abs(pa.positions - pb.positions).max() <= LOC_TOL
