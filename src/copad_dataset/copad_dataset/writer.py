@@ -1,7 +1,8 @@
 """Write scenes in the exact V2X-Seq-TFD layout and formats.
 
 Floats are written with ``repr`` (the shortest string that parses back to the same float64), so
-``read(write(x)) == x`` bit for bit. NaN velocities are written as empty fields, as in the
+``read(write(x)) == x`` bit for bit; timestamps on the 0.1 s grid (within 1 us) are written as the
+dataset writes them, with one decimal (``1626247370.1``), so they read back as the grid value. NaN velocities are written as empty fields, as in the
 dataset's fused files. Every file is written to a temporary file in the target folder and moved
 into place with ``os.replace``, so a reader never sees half a file.
 """
@@ -33,13 +34,66 @@ def format_float(x: float) -> str:
     return repr(x)
 
 
-def _float_column(values: np.ndarray) -> list[str]:
-    # tolist() gives Python floats, whose repr is the shortest exact form (np.float64's repr is not).
-    return [format_float(v) for v in np.asarray(values, dtype=np.float64).tolist()]
+def _by_value(values: np.ndarray, fmt) -> list[str]:
+    """``[fmt(v) for v in values]``, calling ``fmt`` once per distinct bit pattern (sizes, z,
+    timestamps, labels repeat a lot; -0.0 and 0.0 stay distinct)."""
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    if len(v) < 64:
+        return [fmt(x) for x in v.tolist()]
+    uniq, inverse = np.unique(v.view(np.int64), return_inverse=True)
+    if len(uniq) > 0.7 * len(v):    # mostly distinct: the lookup would not pay
+        return [fmt(x) for x in v.tolist()]
+    texts = np.array([fmt(x) for x in uniq.view(np.float64).tolist()], dtype=object)
+    return texts[inverse].tolist()
+
+
+def _reprs(values: list[float]) -> list[str]:
+    # Python floats' repr is the shortest exact form (np.float64's repr is not); map() keeps the
+    # loop in C. NaN -> '' (an empty CSV field).
+    texts = list(map(repr, values))
+    if 'nan' in texts:
+        texts = ['' if t == 'nan' else t for t in texts]
+    return texts
+
+
+def _float_column(values: np.ndarray, repeats: bool = True) -> list[str]:
+    """Texts of a float column; ``repeats=False`` for columns whose values are mostly distinct
+    (x, y, heading, velocity): no lookup attempted."""
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    if repeats and len(v) >= 64:
+        uniq, inverse = np.unique(v.view(np.int64), return_inverse=True)
+        if len(uniq) <= 0.7 * len(v):    # repeated values (sizes, z): format each once
+            return np.array(_reprs(uniq.view(np.float64).tolist()), dtype=object)[inverse].tolist()
+    return _reprs(v.tolist())
+
+
+#: A timestamp this close to the 0.1 s grid [s] is written as the grid value (the reader's
+#: tolerance for text noise, ``reader._ON_GRID_S``).
+ON_GRID_S = 1e-6
+
+
+def format_timestamp(t: float) -> str:
+    """A timestamp as the dataset writes it: on the 0.1 s grid (within 1 us), one decimal
+    (``'1626000015.2'``, never ``'1626000015.1999998'``); otherwise the shortest exact text."""
+    t = float(t)
+    if t != t:
+        return ''
+    k = round(t * 10.0)
+    on = k / 10.0
+    if abs(t - on) <= ON_GRID_S:
+        return '%.1f' % on
+    return repr(t)
+
+
+def _time_column(values: np.ndarray) -> list[str]:
+    return _by_value(values, format_timestamp)
 
 
 def _str_column(values: np.ndarray) -> list[str]:
-    return [str(v) for v in np.asarray(values).tolist()]
+    values = np.asarray(values)
+    if values.dtype.kind == 'U':
+        return values.tolist()          # already Python str
+    return [str(v) for v in values.tolist()]
 
 
 def _check_lengths(view: ViewTracks) -> None:
@@ -63,12 +117,36 @@ def _optional_str_column(values: np.ndarray, r: int, name: str) -> list[str]:
 
 def atomic_write_text(path: str | PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically, creating parent folders."""
+    atomic_write_bytes(path, text.encode('utf-8'))
+
+
+def atomic_copy(src: str | PathLike, dst: str | PathLike) -> None:
+    """Copy the file ``src`` to ``dst`` byte for byte, atomically (creating parent folders;
+    the kernel copies, ``shutil.copyfile``)."""
+    import shutil
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{dst.name}.', suffix='.tmp', dir=dst.parent)
+    os.close(fd)
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file + ``os.replace``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
     try:
-        with os.fdopen(fd, 'w', encoding='utf-8', newline='') as f:
-            f.write(text)
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -79,6 +157,15 @@ def atomic_write_text(path: str | PathLike, text: str) -> None:
 
 
 def _csv_text(header: tuple[str, ...], columns: list[list[str]]) -> str:
+    """The CSV text, as ``csv.writer(lineterminator='\\n')`` writes it. Fields are joined
+    directly when none needs quoting (checked by counting separators over the whole text);
+    otherwise the csv module quotes them."""
+    rows = len(columns[0]) if columns else 0
+    if rows:
+        body = '\n'.join(map(','.join, zip(*columns)))
+        if (body.count(',') == (len(columns) - 1) * rows and body.count('\n') == rows - 1
+                and '"' not in body and '\r' not in body and len(columns) > 1):
+            return ','.join(header) + '\n' + body + '\n'
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator='\n')
     w.writerow(header)
@@ -93,20 +180,20 @@ def view_csv_text(view: ViewTracks, *, city: str, intersect_id: str,
     r = len(view)
     cols = [
         [city] * r,
-        _float_column(view.timestamp),
+        _time_column(view.timestamp),
         _str_column(view.track_id),
         _str_column(view.obj_type),
         _str_column(view.sub_type),
         _str_column(view.tag),
-        _float_column(view.position[:, 0]),
-        _float_column(view.position[:, 1]),
+        _float_column(view.position[:, 0], repeats=False),
+        _float_column(view.position[:, 1], repeats=False),
         _float_column(view.position[:, 2]),
         _float_column(view.size[:, 0]),
         _float_column(view.size[:, 1]),
         _float_column(view.size[:, 2]),
         _float_column(view.heading),
-        _float_column(view.velocity[:, 0]),
-        _float_column(view.velocity[:, 1]),
+        _float_column(view.velocity[:, 0], repeats=False),
+        _float_column(view.velocity[:, 1], repeats=False),
         [intersect_id] * r,
     ]
     header = VIEW_COLUMNS
@@ -128,7 +215,7 @@ def write_traffic_lights(path: str | PathLike, lights: TrafficLights, *, city: s
                          intersect_id: str) -> None:
     """Write one traffic-light CSV."""
     r = len(lights)
-    cols = [[city] * r, _float_column(lights.timestamp), _float_column(lights.position[:, 0]),
+    cols = [[city] * r, _time_column(lights.timestamp), _float_column(lights.position[:, 0]),
             _float_column(lights.position[:, 1]), _float_column(lights.direction),
             _str_column(lights.lane_id)]
     for k in range(3):

@@ -52,6 +52,10 @@ class SimRecord:
     tls: list[TlsProgram] = field(default_factory=list)
     tls_phase: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int32))  # (T, L)
     tls_remain: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (T, L) [s] to switch
+    #: (R, 2) velocity of the smoothed box centre [m/s] (realistic profile: ``pad_ends``); None:
+    #: the dataset velocity is the speed along the heading. A long vehicle's centre does not move
+    #: along its heading in a turn (the bus's rear axle cuts the corner).
+    row_velocity: np.ndarray | None = None
 
     @property
     def times(self) -> np.ndarray:
@@ -59,8 +63,15 @@ class SimRecord:
         return STEP_S * (np.arange(self.n_steps) + 1)
 
 
+#: Extra SUMO options of the realistic profile. Unsignalised junctions with no teleporting can
+#: deadlock (two minor-road left turns and a main-road vehicle each waiting for another, for
+#: minutes): drivers grow impatient after 30 s of waiting (accepting smaller gaps, which makes
+#: foes brake), and a vehicle standing in a junction for 10 s is no longer waited for.
+REALISTIC_SUMO_OPTIONS = ('--time-to-impatience', '30', '--ignore-junction-blocker', '10')
+
+
 def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float,
-                 seed: int) -> list[str]:
+                 seed: int, extra: tuple[str, ...] = ()) -> list[str]:
     """The SUMO command line of a run (libsumo takes the same arguments as the binary)."""
     return [sumo_bin('sumo'), '--net-file', str(net), '--route-files', str(routes),
             '--step-length', f'{STEP_S}', '--begin', '0', '--end', f'{end_s:.1f}',
@@ -71,26 +82,66 @@ def sumo_command(net: str | os.PathLike, routes: str | os.PathLike, end_s: float
             # Continuous lane changes over 3 s, not SUMO's instantaneous jump to the next lane.
             '--lanechange.duration', '3',
             '--pedestrian.model', PED_MODEL, '--ignore-route-errors', 'true',
-            '--xml-validation', 'never']
+            '--xml-validation', 'never', *extra]
 
 
 def run_simulation(net: str | os.PathLike, routes: str | os.PathLike, n_steps: int,
-                   seed: int) -> SimRecord:
+                   seed: int, pad_ends: bool = False, speed_wander: bool = False,
+                   extra: tuple[str, ...] = ()) -> SimRecord:
     """Simulate ``n_steps`` steps of 0.1 s and record all agents and lights.
 
-    Deterministic: the same files and seed give the same record.
+    Deterministic: the same files and seed give the same record. ``pad_ends``: smooth the first
+    and last steps of each track as much as the rest (see :mod:`copad_sim.smoothing`; off in the
+    legacy profile, which keeps its old output). ``speed_wander``: every vehicle's and cyclist's
+    desired speed drifts (see :func:`_wander`). ``extra``: more SUMO options.
     """
     import libsumo as ls  # imported lazily: only the simulation needs it
 
     os.environ.setdefault('SUMO_HOME', str(Path(sumo_bin('sumo')).parent.parent))
-    ls.start(sumo_command(net, routes, (n_steps + 1) * STEP_S, seed))
+    ls.start(sumo_command(net, routes, (n_steps + 1) * STEP_S, seed, extra))
     try:
-        return _record(ls, n_steps)
+        return _record(ls, n_steps, pad_ends, seed if speed_wander else None)
     finally:
         ls.close()
 
 
-def _record(ls, n_steps: int) -> SimRecord:
+#: Desired-speed drift (:func:`_wander`): update period [steps], time constant [s], relative
+#: standard deviation and clip.
+WANDER_EVERY = 10
+WANDER_TAU_S = 6.0
+WANDER_STD = 0.08
+WANDER_CLIP = 0.2
+
+
+def _wander(ls, state: dict[str, tuple[float, float]], vids: list[str],
+            rng: np.random.Generator) -> None:
+    """Drift each vehicle's speed factor around the one SUMO drew at departure (an
+    Ornstein-Uhlenbeck process, +-8 %, 6 s time constant): real drivers do not hold a constant
+    speed, SUMO's do (so real free-flow acceleration is rarely zero, SUMO's almost always)."""
+    a = float(np.exp(-WANDER_EVERY * STEP_S / WANDER_TAU_S))
+    noise = rng.standard_normal(len(vids)) * WANDER_STD * float(np.sqrt(1.0 - a * a))
+    for vid, n in zip(vids, noise.tolist()):
+        base, x = state.get(vid) or (ls.vehicle.getSpeedFactor(vid), 0.0)
+        x = min(max(a * x + n, -WANDER_CLIP), WANDER_CLIP)
+        state[vid] = (base, x)
+        ls.vehicle.setSpeedFactor(vid, base * (1.0 + x))
+
+
+def _wander_persons(ls, state: dict[str, tuple[float, float]], pids: list[str],
+                    rng: np.random.Generator) -> None:
+    """The same drift for walking speeds (+-10 %): people slow down, hurry and look around."""
+    a = float(np.exp(-WANDER_EVERY * STEP_S / WANDER_TAU_S))
+    noise = rng.standard_normal(len(pids)) * 1.25 * WANDER_STD * float(np.sqrt(1.0 - a * a))
+    for pid, n in zip(pids, noise.tolist()):
+        key = 'person:' + pid
+        base, x = state.get(key) or (ls.person.getMaxSpeed(pid), 0.0)
+        x = min(max(a * x + n, -WANDER_CLIP), WANDER_CLIP)
+        state[key] = (base, x)
+        ls.person.setSpeed(pid, base * (1.0 + x))
+
+
+def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = None
+            ) -> SimRecord:
     var = (ls.VAR_POSITION, ls.VAR_ANGLE, ls.VAR_SPEED)
     index: dict[str, int] = {}
     ids: list[str] = []
@@ -111,6 +162,9 @@ def _record(ls, n_steps: int) -> SimRecord:
             links=[[tuple(x) for x in link] for link in ls.trafficlight.getControlledLinks(tid)]))
     tls_phase = np.zeros((n_steps, len(tls_ids)), np.int32)
     tls_remain = np.zeros((n_steps, len(tls_ids)))
+
+    wander_rng = np.random.default_rng([int(wander_seed), 17]) if wander_seed is not None else None
+    wander: dict[str, tuple[float, float]] = {}
 
     def register(aid: str, vclass: str, dims) -> None:
         index[aid] = len(ids)
@@ -142,6 +196,10 @@ def _record(ls, n_steps: int) -> SimRecord:
             steps.append(np.full(len(keys), k, np.int32))
             agents.append(np.array([index[a] for a in keys], np.int32))
             vals.append(rows)
+        if wander_rng is not None and k % WANDER_EVERY == 0:
+            # Sorted ids, so the draws (and the run) are deterministic.
+            _wander(ls, wander, sorted(ls.vehicle.getIDList()), wander_rng)
+            _wander_persons(ls, wander, sorted(ls.person.getIDList()), wander_rng)
         for j, tid in enumerate(tls_ids):
             tls_phase[k, j] = ls.trafficlight.getPhase(tid)
             tls_remain[k, j] = ls.trafficlight.getNextSwitch(tid) - now
@@ -151,7 +209,7 @@ def _record(ls, n_steps: int) -> SimRecord:
     row_step = np.concatenate(steps) if steps else np.zeros(0, np.int32)
     row_agent = np.concatenate(agents) if agents else np.zeros(0, np.int32)
     v = np.concatenate(vals) if vals else np.zeros((0, 4))
-    xy, theta, speed = _clean_tracks(row_step, row_agent, v, size, vclass)
+    xy, theta, speed, velocity = _clean_tracks(row_step, row_agent, v, size, vclass, pad_ends)
     return SimRecord(
         n_steps=n_steps,
         agent_id=np.array(ids, dtype='<U32'),
@@ -165,11 +223,13 @@ def _record(ls, n_steps: int) -> SimRecord:
         tls=programs,
         tls_phase=tls_phase,
         tls_remain=tls_remain,
+        row_velocity=velocity,
     )
 
 
 def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, size: np.ndarray,
-                  vclass: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  vclass: np.ndarray, pad_ends: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Dataset-convention rows (centre (R, 2), theta (R,), speed (R,)) from SUMO's raw rows
     (R, 4: front x, front y, angle [deg], speed), with SUMO's artefacts repaired per track
     (see :mod:`copad_sim.smoothing`)."""
@@ -177,6 +237,7 @@ def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, 
     xy = np.empty((len(raw), 2))
     theta = np.empty(len(raw))
     speed = raw[:, 3].copy()
+    velocity = np.zeros((len(raw), 2)) if pad_ends else None
     order = np.lexsort((row_step, row_agent))
     a_sorted, s_sorted = row_agent[order], row_step[order]
     # A track is a run of consecutive steps of one agent (an agent leaves SUMO only once).
@@ -192,11 +253,19 @@ def _clean_tracks(row_step: np.ndarray, row_agent: np.ndarray, raw: np.ndarray, 
             centre = front_to_centre(raw[seg, :2], front_theta[seg], length)
             centre = repair_jumps(centre, front_theta[seg], speed[seg], STEP_S,
                                   threshold=PERSON_JUMP_THRESHOLD_M, ramp=PERSON_RAMP_STEPS)
-            centre, th, speed[seg] = smooth_person(centre, front_theta[seg], STEP_S)
+            centre, th, speed[seg] = smooth_person(centre, front_theta[seg], STEP_S,
+                                                   pad_ends=pad_ends)
         else:
             th = smooth_heading(front_theta[seg])
             centre = smooth_path(repair_jumps(front_to_centre(raw[seg, :2], th, length), th,
-                                              speed[seg], STEP_S))
+                                              speed[seg], STEP_S), pad_ends=pad_ends)
+        if pad_ends and len(seg) >= 2:
+            # SUMO's speed is along the lane only: in a lane change at low speed (queues) the
+            # sideways motion is missing from it, and a long vehicle's centre does not move along
+            # its heading in a turn. The smoothed centre path's velocity keeps the velocity
+            # column consistent with the positions.
+            velocity[seg] = np.gradient(centre, STEP_S, axis=0)
+            speed[seg] = np.hypot(*velocity[seg].T)
         xy[seg] = centre
         theta[seg] = th
-    return xy, theta, speed
+    return xy, theta, speed, velocity

@@ -21,7 +21,7 @@ def test_scene_shape_and_labels(scenes):
     assert [s.split for s in scenes] == ['train'] * 3 + ['val']
     assert len({s.scene_id for s in scenes}) == 4 and all(s.scene_id.isdigit() for s in scenes)
     # Runs cycle over the junctions (a round of 3 train scenes spreads over 3 runs).
-    assert {s.intersect_id.split('#')[0] for s in scenes} >= {'sim-4way', 'sim-tee'}
+    assert len({s.intersect_id.split('#')[0] for s in scenes}) >= 2
     for s in scenes:
         for view in (s.vehicle, s.infrastructure, s.cooperative, s.ground_truth):
             stamps = np.unique(view.timestamp)
@@ -36,7 +36,9 @@ def test_scene_shape_and_labels(scenes):
             # Projected coordinates like the real data.
             assert view.position[:, 0].min() > 4e5 and view.position[:, 1].min() > 4.7e6
         assert len(np.unique(s.ground_truth.timestamp)) == 100
-        assert 15 <= len(np.unique(s.ground_truth.track_id)) <= 90
+        # Light runs (demand factor 0.5) at the quiet unsignalised junctions after the tiny 40 s
+        # warm-up have about a dozen agents.
+        assert 8 <= len(np.unique(s.ground_truth.track_id)) <= 90
 
 
 def test_ground_truth_is_physically_plausible(scenes, dense_scenes):

@@ -22,6 +22,7 @@ copad_fusion:
     offline.include_future: true
     offline.stitch: true
     offline.roadside_id_prefix: inf-
+    offline.smooth: true
     online.max_roadside_age: 0.5
     online.keep_gate_factor: 1.5
     online.max_coast: 2.0
@@ -79,3 +80,12 @@ copad_fusion:
     plausibility.check_vehicle: false
     caps.max_tracks_per_frame: 512
     caps.max_fused_tracks: 1024
+    caps.max_coasting_tracks: 1024
+    caps.max_abs_position: 100000000.0
+    caps.max_abs_velocity: 300.0
+    caps.max_variance: 1000000.0
+    caps.max_message_tracks: 65536
+    caps.max_map_lanes: 100000
+    caps.max_lane_points: 10000
+    caps.max_map_points: 2000000
+    caps.max_string_length: 256
