@@ -79,19 +79,17 @@ class LivePredictor:
         return FrameReport(True, dropped, not went_forward, problem, reasons)
 
     def predict(self, lanes=None, lights: dict | None = None, snapshot=None):
-        """Predict the agents of the newest frame (or of ``snapshot``).
+        """Predict the agents of the newest frame. ``snapshot``: a :meth:`snapshot` taken
+        earlier (the node takes it under its lock); default: the buffer now.
 
         Returns (PredictionArrays, fallback_reason)."""
-        if snapshot is None:
-            # The model sees every buffered agent (those no longer in the newest frame were
-            # neighbours at their steps) and predicts the active ones.
-            full = self.history.snapshot()
-            active = self.active_mask(full)
-            snap = full.with_min_history(self.min_history_steps)
-            result = self.forecaster.predict(full, lanes, lights or {}, active=active)
-        else:
-            snap = snapshot
-            result = self.forecaster.predict(snap, lanes, lights or {})
+        # The model sees every buffered agent (those no longer in the newest frame were
+        # neighbours at their steps: the streaming cache keeps what they contributed) and
+        # predicts the active ones (seen in the newest frame, >= min_history_steps steps).
+        full = snapshot if snapshot is not None else self.snapshot()
+        active = self.active_mask(full)
+        snap = full.with_min_history(self.min_history_steps)
+        result = self.forecaster.predict(full, lanes, lights or {}, active=active)
         order = np.argsort(-result.probabilities, axis=1, kind='stable')
         probs = np.take_along_axis(result.probabilities, order, 1).astype(np.float32)
         if len(probs):
@@ -106,7 +104,8 @@ class LivePredictor:
         return out, result.fallback_reason
 
     def snapshot(self):
-        return self.history.snapshot().with_min_history(self.min_history_steps)
+        """Every buffered agent (not only the predicted ones: see :meth:`predict`)."""
+        return self.history.snapshot()
 
     def active_mask(self, full) -> np.ndarray:
         """The agents of ``full`` that get a prediction (the rule of ``with_min_history``)."""

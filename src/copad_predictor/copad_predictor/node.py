@@ -12,7 +12,6 @@ constant-velocity fallback runs and ``/diagnostics`` says so.
 """
 from __future__ import annotations
 
-import inspect
 import math
 import re
 import sys
@@ -135,7 +134,8 @@ PARAMETERS = [Spec(*a, **k) for *a, k in [
     ('map_file', '', 'hdmap json file (instead of /v2x/map)', dict(read_only=True)),
     ('frame_id', 'map', 'world frame of input and output', dict(nonempty=True, max_len=256)),
     ('min_history_steps', 2, 'valid steps needed to predict', dict(lo=1, hi=50)),
-    ('drop_after_s', 2.0, 'forget agents unseen this long [s]',
+    ('drop_after_s', 5.0, 'forget agents unseen this long [s] (5 s = the history: an agent that '
+     'left was a neighbour at its steps, so the full recompute matches streaming)',
      dict(read_only=True, lo=0.1, hi=60.0)),
     ('max_agents', 256, 'history capacity / per-frame cap', dict(read_only=True, lo=1, hi=4096)),
     ('predict_rate_hz', 0.0, '0 = every frame, else at most this rate [Hz]',
@@ -196,13 +196,8 @@ class PredictorNode(Node):
         self.invalid_by_reason: dict[str, int] = {}
         self.last_problem = ''
 
-        kwargs = dict(device=self.device, num_threads=self.num_threads)
-        try:
-            accepted = inspect.signature(Forecaster.__init__).parameters
-        except (TypeError, ValueError):
-            accepted = {}
-        if 'streaming' in accepted or any(p.kind is p.VAR_KEYWORD for p in accepted.values()):
-            kwargs['streaming'] = v['streaming']
+        kwargs = dict(device=self.device, num_threads=self.num_threads,
+                      streaming=v['streaming'], max_agents=self.max_agents)
         self.forecaster = Forecaster(self.checkpoint, **kwargs)
         self.live = LivePredictor(self.forecaster, max_agents=self.max_agents,
                                   drop_after_s=v['drop_after_s'],

@@ -8,7 +8,7 @@ copad_predictor:
     map_file: ""              # hdmap<N>.json to load instead of waiting for /v2x/map
     frame_id: map             # world frame expected on input and used on output
     min_history_steps: 2      # agents with fewer valid steps are not predicted
-    drop_after_s: 2.0         # forget agents unseen for this long
+    drop_after_s: 5.0         # forget agents unseen for this long (5 s = the history window)
     max_agents: 256           # [1, 4096] history capacity and per-frame cap (extra tracks dropped, counted)
     predict_rate_hz: 0.0      # 0 = predict every fused frame; else at most this rate, in [0.1, 100]
     publish_markers: true
