@@ -353,3 +353,18 @@ def test_streaming_and_full_node_paths_agree_within_window(tiny_model):
         assert np.array_equal(pa.track_id, pb.track_id)
         if len(pa):
             assert np.abs(pa.positions - pb.positions).max() <= LOC_TOL
+
+
+def test_shipped_checkpoint_streams():
+    """The shipped checkpoint (what the node runs): streaming == full forward to 1e-4 m over a
+    stream longer than the window, with gaps, births and deaths."""
+    from copad_predictor.inference import SHIPPED_CHECKPOINT
+    from copad_predictor.checkpoint import load_model
+    model, cfg, _ = load_model(SHIPPED_CHECKPOINT)
+    assert cfg.num_views == 1
+    cfg = cfg.replace(max_lane_vectors=10_000)
+    _, checked, errs = run_stream(model, cfg, Stream(14, agents=12, steps=70), small_map(),
+                                  check_every=7)
+    assert checked >= 9
+    print('shipped checkpoint: max abs error %.2e m, %.2e' % tuple(errs))
+    assert errs[0] <= 1e-4 and errs[1] <= PROB_TOL, errs
