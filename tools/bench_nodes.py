@@ -284,6 +284,7 @@ class Probe:
             self.fused_latency: list[float] = []
             self.latency: list[float] = []              # ms
             self.pred_agents: list[int] = []
+            self.matched_agents: list[int] = []         # of predictions matched to a frame
             self.predictions = 0
             self.unmatched = 0
             self.models: set[str] = set()
@@ -320,6 +321,7 @@ class Probe:
                 self.unmatched += 1
             else:
                 self.latency.append((t - v) / 1e6)
+                self.matched_agents.append(count)
 
     def _on_diag(self, msg) -> None:
         from copad_msgs_py.diagnostics import values_of
@@ -469,10 +471,22 @@ class NodeBench:
             if not p.alive():
                 raise RuntimeError(self._dead_or(''))
 
+    def drain(self, timeout: float = 30.0) -> bool:
+        """Wait until the predictor has no frame in flight (its diagnostics: predicted + skipped
+        + failures >= frames), so that a late prediction of the previous replay (same stamps:
+        the bags share their scenes) does not land in the next one. False on timeout."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            c = self._counters(time.monotonic_ns())
+            if c['predicted'] + c['skipped'] + c['model_failures'] >= c['frames']:
+                return True
+        return False
+
     def replay(self, bag: Path, rate: float, duration: float | None, label: str) -> dict:
         """Play ``bag`` once at ``rate``; latency, CPU share, skipped frames of that replay."""
         import psutil
         self._alive_check()
+        drained = self.drain()
         before = self._counters(0)
         rss0 = self.rss_mb()
         self.probe.reset()
@@ -511,10 +525,11 @@ class NodeBench:
         d = {k: after[k] - before[k] for k in after}
         with self.probe.lock:
             lat, fl = list(self.probe.latency), list(self.probe.fused_latency)
-            agents = [a for a in self.probe.pred_agents if a > 0]
+            agents = [a for a in self.probe.matched_agents if a > 0]
             res = {'rate': rate, 'bag_seconds': bag_s, 'vehicle_frames': self.probe.vehicle_count,
                    'predictions': self.probe.predictions, 'unmatched_predictions':
                    self.probe.unmatched, 'models': sorted(self.probe.models)}
+        res['drained_before'] = drained
         res['latency'] = _pcts(lat)
         res['latency_all_frames'] = all_frames_pcts(lat, res['vehicle_frames'])
         res['fused_latency'] = _pcts(fl)
@@ -533,6 +548,7 @@ class NodeBench:
     def soak(self, bag: Path, minutes: float, label: str = 'soak') -> dict:
         """Looped replay for ``minutes``; RSS of both nodes every 10 s."""
         self._alive_check()
+        self.drain()
         before = self._counters(0)
         self.probe.reset()
         player = self._player(f'play_{label}', bag, 1.0, loop=True)
