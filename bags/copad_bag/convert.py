@@ -30,10 +30,7 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
-import shutil
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,7 +46,8 @@ from copad_msgs_py.errors import MessageConversionError
 from copad_msgs_py.typestore import typestore
 
 from . import topics as T
-from .bagio import STORAGES, BagError, _commit, check_target
+from .bagio import BagError, bag_folder, storage_file_name
+from .bagio import atomic_bag_writer as _atomic_writer
 
 STEP_NS = 100_000_000
 #: Write order of messages that share one bag time.
@@ -133,54 +131,6 @@ def scene_messages(scene, *, infra_latency_ns: int = 0, frame_id: str = 'map', s
     return items, start, end
 
 
-#: Extensions of a bag's storage file; rosbag2 names the bag folder without them.
-BAG_EXTENSIONS = ('.mcap', '.db3')
-
-
-def bag_folder(out) -> Path:
-    """The bag folder for ``-o OUT``: OUT without a ``.mcap`` / ``.db3`` extension."""
-    out = Path(out)
-    if out.suffix in BAG_EXTENSIONS and out.stem:
-        return out.with_suffix('')
-    return out
-
-
-def storage_file_name(folder, storage: str) -> str:
-    """rosbag2's name of the (first) storage file in ``folder``: ``<name>_0.mcap`` / ``.db3``."""
-    return f'{Path(folder).name}_0.{"mcap" if storage == "mcap" else "db3"}'
-
-
-@contextmanager
-def _atomic_writer(out: Path, *, storage: str, force: bool, compress: bool):
-    """As :func:`copad_bag.bagio.atomic_bag_writer` (a bag appears at ``out`` only when complete;
-    nothing is left behind on failure), with rosbag2's file name ``<name>_0.mcap``: rosbags names
-    the storage file after the folder it writes, so it writes ``<name>_0/`` (file, metadata.yaml
-    and the metadata the mcap embeds all say ``<name>_0.mcap``), renamed to OUT when complete."""
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, Writer
-    if storage not in STORAGES:
-        raise BagError(f'unknown storage {storage!r}; known: {", ".join(STORAGES)}')
-    if compress and storage != 'mcap':
-        raise BagError('compression is supported for mcap storage only')
-    out = check_target(out, force)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_root = out.parent / f'.{out.name}.partial-{os.getpid()}-{secrets.token_hex(3)}'
-    tmp_root.mkdir()
-    done = tmp_root / Path(storage_file_name(out, storage)).stem
-    writer = Writer(done, version=9, storage_plugin=STORAGES[storage])
-    if compress:
-        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    try:
-        writer.open()
-        yield writer
-        writer.close()
-        _commit(done, out, force)
-    except BaseException:
-        try:
-            writer.abort()
-        finally:
-            shutil.rmtree(tmp_root, ignore_errors=True)
-        raise
-    shutil.rmtree(tmp_root, ignore_errors=True)
 
 
 def scene_payload(dataset_dir, split: str, sid: str, *, infra_latency_ns: int = 0,
