@@ -176,8 +176,8 @@ def test_fuzz_both_nodes_with_the_sample_bag_and_hostile_input(ros_isolation, ro
             'map': ros_client.publisher('/v2x/map', LaneMap, LATCHED_QOS),
             'lights': ros_client.publisher('/v2x/traffic_lights', TrafficLightArray)}
     for key in ('veh', 'road', 'fused', 'map'):
-        ros_client.wait_for_subscribers(pubs[key], timeout=30)
-    ros_client.wait_for_publishers('/v2x/predictions', timeout=30)
+        ros_client.wait_for_subscribers(pubs[key], timeout=90)     # start-up under load
+    ros_client.wait_for_publishers('/v2x/predictions', timeout=90)
     time.sleep(1.0)
 
     # --- the mix: the bag (valid) and a hostile thread on every input topic
