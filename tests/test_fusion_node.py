@@ -234,9 +234,11 @@ def test_parameters_huge_values_and_claimed_lengths(fusion, ros_client):
         road.publish(tracks(k, [501, 502], source=2, dx=0.4))
         veh.publish(tracks(k, [1, 2], source=1))
         time.sleep(0.1)
-    got = out.wait_for(1, timeout=10, predicate=lambda m: stamp_of(m) == T0 + 24 * STEP)
+    # (a roadside frame of a stamp may first give a roadside-only frame while the vehicle side
+    # counts as silent; the vehicle frame of the same stamp then gives the fused pairs)
+    got = out.wait_for(1, timeout=10, predicate=lambda m: stamp_of(m) == T0 + 24 * STEP and
+                       {t.source for t in m.tracks} == {3}, what='fused pairs again')
     _assert_valid_output(got)
-    assert {t.source for t in got[-1].tracks} == {3}                     # fused pairs again
     assert node.alive(), node.output()
     values = fusion['diag'].wait_for(1, timeout=5, predicate=lambda m: any(
         kv.key == 'reason.too_many_tracks' for s in m.status for kv in s.values))
@@ -251,6 +253,7 @@ def test_parameters_huge_values_and_claimed_lengths(fusion, ros_client):
     log = node.output()
     assert 'lanes: claims 4194304 elements, at most 100000 allowed' in log
     assert 'tracks: claims 4194304 elements' in log
+    assert 'position_out_of_range=1' in log and 'bad_covariance=1' in log   # said why
 
 
 def test_bad_parameter_at_start_up_is_one_line_without_traceback(ros_isolation):

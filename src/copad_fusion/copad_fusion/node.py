@@ -252,6 +252,12 @@ class FusionNode(Node):
         if not rep.ok:
             self.last_problem = f'{rep.source}: ' + ', '.join(
                 f'{k}={v}' for k, v in {**rep.dropped, **rep.repaired}.items() if v)
+            key = f'tracks.{rep.source}'            # logged at most once per 2 s per source
+            now = time.monotonic()
+            if now - self._logged.get(key, -1e9) >= 2.0:
+                self._logged[key] = now
+                self.get_logger().warn(f'{self.last_problem} (tracks dropped or repaired in one '
+                                       'frame; totals in /diagnostics reason.*)')
 
     def _on_roadside(self, msg: TrackArray) -> None:
         a = self._convert(msg, 'roadside')
