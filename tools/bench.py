@@ -175,7 +175,7 @@ def section_model(a) -> tuple[dict, list]:
             cfg_ckpt, live_model = None, default
         live_agents = (16, 64, 128)
         fwd_agents = (8, 32, 64, 128)
-        frames, repeats, lanes = (8, 5, 200) if a.quick else (30, 20, 200)
+        frames, repeats, lanes = (8, 5, 200) if a.quick else (20, 10, 200)
         threads = 2
     # (a) The node's path, per frame.
     lv = pb.bench_streaming(live_model, live_agents, threads=threads, frames=frames,
@@ -224,7 +224,7 @@ def section_model(a) -> tuple[dict, list]:
     cfg = cfg_ckpt or default
     pre = pb.bench_preprocess(cfg, scenes=2 if a.smoke else 3 if a.quick else 5,
                               agents=5 if a.smoke else 30, live_agents=live_agents[-1:],
-                              live_frames=3 if a.smoke else 10 if a.quick else 30)
+                              live_frames=3 if a.smoke else 10 if a.quick else 20)
     data['preprocess'] = pre
     for n, r in pre['live'].items():
         rows.append((f'node preprocessing p50 / p99, {n} agents', f'{_f(r["p50_ms"], ".2f")} / '
