@@ -12,7 +12,14 @@ constant-velocity fallback runs and ``/diagnostics`` says so.
 """
 from __future__ import annotations
 
-import math
+import os
+
+# Idle OpenMP threads sleep instead of spinning: beside an AV stack a spinning torch thread
+# steals a core, and under contention 2 spinning threads were 10-30x slower per frame than 2
+# passive ones (docs/benchmarking.md, "Threads"). Must be set before torch is loaded.
+os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
+
+import math  # noqa: E402
 import re
 import sys
 import threading
