@@ -371,8 +371,9 @@ def test_failed_inference_worker_is_restarted_and_counted(ros_isolation):
 
 
 def test_streaming_parameter_and_forecaster_stats_hook(ros_isolation, monkeypatch):
-    """``streaming`` reaches a Forecaster that accepts it (and only then); ``stats()`` items are
-    published as KeyValues in /diagnostics."""
+    """``streaming`` and the cache size reach the Forecaster; ``stats()`` items (model time,
+    encoded steps, cache size and rebuilds for a streaming model) are published as KeyValues in
+    /diagnostics."""
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -380,36 +381,31 @@ def test_streaming_parameter_and_forecaster_stats_hook(ros_isolation, monkeypatc
     from copad_predictor.inference import Forecaster
     seen = {}
 
-    class StreamingForecaster(Forecaster):
-        def __init__(self, checkpoint='', device='cpu', num_threads=2, streaming=True):
-            seen['streaming'] = streaming
-            super().__init__(checkpoint, device=device, num_threads=num_threads)
+    class RecordingForecaster(Forecaster):
+        def __init__(self, checkpoint='', **kwargs):
+            seen.update(kwargs)
+            super().__init__(checkpoint, **kwargs)
 
         def stats(self):
-            return {'encoded_steps': 7, 'cache_resets': 1}
-
-    class PlainForecaster(Forecaster):
-        def __init__(self, checkpoint='', device='cpu', num_threads=2):
-            seen['plain'] = True
-            super().__init__(checkpoint, device=device, num_threads=num_threads)
+            return {**super().stats(), 'encoded_steps': 7, 'cache_rebuilds': 1}
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_isolation.domain_id)
     published = []
     try:
-        for cls, streaming in ((StreamingForecaster, False), (PlainForecaster, True)):
-            monkeypatch.setattr(node_mod, 'Forecaster', cls)
-            node = node_mod.PredictorNode(context=ctx, parameter_overrides=[
-                Parameter('checkpoint', value='none'), Parameter('streaming', value=streaming)])
-            try:
-                node.diag.publish = published.append
-                node._publish_diagnostics()
-            finally:
-                node.close()
-                node.destroy_node()
-        assert seen == {'streaming': False, 'plain': True}
+        monkeypatch.setattr(node_mod, 'Forecaster', RecordingForecaster)
+        node = node_mod.PredictorNode(context=ctx, parameter_overrides=[
+            Parameter('checkpoint', value='none'), Parameter('streaming', value=False),
+            Parameter('max_agents', value=64)])
+        try:
+            node.diag.publish = published.append
+            node._publish_diagnostics()
+        finally:
+            node.close()
+            node.destroy_node()
+        assert seen['streaming'] is False and seen['max_agents'] == 64
         keys = {kv.key: kv.value for kv in published[0][0].values}
-        assert keys['encoded_steps'] == '7' and keys['cache_resets'] == '1'
-        assert 'encoded_steps' not in {kv.key for kv in published[1][0].values}
+        assert keys['encoded_steps'] == '7' and keys['cache_rebuilds'] == '1'
+        assert keys['inference'] == 'constant_velocity'
     finally:
         rclpy.shutdown(context=ctx)
