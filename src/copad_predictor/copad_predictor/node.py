@@ -137,7 +137,8 @@ PARAMETERS = [Spec(*a, **k) for *a, k in [
      dict(read_only=True)),
     ('device', 'cpu', 'torch device cpu | cuda | cuda:N (cuda without CUDA: the CPU, warned)',
      dict(read_only=True, pattern=_DEVICE, expect='cpu, cuda or cuda:N')),
-    ('num_threads', 2, 'torch intra-op threads', dict(read_only=True, lo=1, hi=64)),
+    ('num_threads', 1, 'torch intra-op threads (1: the streaming model is many small ops; see '
+     'docs/benchmarking.md)', dict(read_only=True, lo=1, hi=64)),
     ('map_file', '', 'hdmap json file (instead of /v2x/map)', dict(read_only=True)),
     ('frame_id', 'map', 'world frame of input and output', dict(nonempty=True, max_len=256)),
     ('min_history_steps', 2, 'valid steps needed to predict', dict(lo=1, hi=50)),

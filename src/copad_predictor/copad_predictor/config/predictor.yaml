@@ -4,7 +4,7 @@ copad_predictor:
   ros__parameters:
     checkpoint: ""            # "" = the shipped checkpoint; "none" = constant velocity only
     device: cpu               # cpu | cuda | cuda:N (cuda without CUDA: the model runs on the CPU, warned)
-    num_threads: 2            # torch intra-op threads
+    num_threads: 1            # torch intra-op threads (1: measured best beside other load, docs/benchmarking.md)
     map_file: ""              # hdmap<N>.json to load instead of waiting for /v2x/map
     frame_id: map             # world frame expected on input and used on output
     min_history_steps: 2      # agents with fewer valid steps are not predicted
