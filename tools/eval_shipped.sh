@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Evaluates the shipped checkpoint on the held-out synthesized val split (500 scenes, seed 7),
+# Evaluates the shipped checkpoint on the held-out synthesized val split (default .data/sim2: the
+# 300 val scenes of `copad-sim --scenes-train 3500 --scenes-val 300 --seed 21`, see MODEL_CARD.md),
 # cooperative (vehicle + roadside, KF early fusion) and single-vehicle (the same scenes with the
 # roadside files left out), against constant velocity, for each truth in $TRUTHS (default both:
 # the official vehicle-side future and the synthesizer's noise-free ground truth); writes
@@ -7,7 +8,7 @@
 # DATA, CKPT, OUT and TRUTHS can be set from the environment.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-DATA=${DATA:-.data/sim}
+DATA=${DATA:-.data/sim2}
 CKPT=${CKPT:-src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt}
 OUT=${OUT:-build/model_card}
 TRUTHS=${TRUTHS:-vehicle-side ground-truth}
