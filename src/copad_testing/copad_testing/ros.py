@@ -140,6 +140,18 @@ class RosTestNode:
                                      f'{count}, have {self.node.count_publishers(topic)})')
             time.sleep(0.02)
 
+    def wait_for_subscriptions(self, topic: str, count: int = 1, timeout: float = 10.0) -> None:
+        """Block until ``topic`` has ``count`` subscriptions in the graph (e.g. the predictor
+        subscribed to the fusion node's output, so no fused frame is published before it
+        listens)."""
+        deadline = time.monotonic() + timeout
+        while self.node.count_subscribers(topic) < count:
+            if time.monotonic() > deadline:
+                raise CollectTimeout(f'no subscriber on {topic} after {timeout:.1f} s (wanted '
+                                     f'{count}, have {self.node.count_subscribers(topic)})')
+            time.sleep(0.02)
+        time.sleep(0.2)          # graph discovery leads the publisher-side match a little
+
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5)
