@@ -35,9 +35,8 @@ import numpy as np
 import torch
 
 from .config import CoPADConfig
-from .data.features import agent_frames, light_states
+from .data.features import agent_frames, light_states, nearest_distance, type_indices
 from .model.local_encoder import relative_pose
-from .vocab import agent_type_index
 
 STEP_NS = 100_000_000
 STEP_S = 0.1
@@ -148,11 +147,7 @@ class StreamingEncoder:
         lanes = self.lanes
         if lanes is not None and len(lanes) and len(centers_world):
             mid = 0.5 * (lanes.start + lanes.end)
-            m = torch.from_numpy((mid - self._origin).astype(np.float32))
-            c = self._rel(centers_world)
-            d = torch.full((len(mid),), float('inf'))
-            for i in range(0, len(c), 4096):
-                d = torch.minimum(d, torch.cdist(m, c[i:i + 4096]).amin(dim=1))
+            d = nearest_distance(mid - self._origin, centers_world - self._origin)
             keep = torch.nonzero(d <= self.cfg.lane_radius).squeeze(-1).numpy()
         else:
             keep = np.zeros(0, np.int64)
@@ -297,8 +292,7 @@ class StreamingEncoder:
         cur = pos[:, -1]
         prev = pos[:, -2] if j - lo >= 1 else cur
         prev_valid = val[:, -2] if j - lo >= 1 else torch.zeros(m, dtype=torch.bool)
-        types = torch.from_numpy(np.array([agent_type_index(x) if isinstance(x, str) else int(x)
-                                           for x in snap.type[idx]], np.int64))
+        types = torch.from_numpy(type_indices(snap.type[idx]))
         lane_pos, lane_vec, lane_attr, lane_light, lane_mask = self._lane_tensors(
             snap.position[idx, j], self._light_seq([k]))
         x = enc.encode_steps(cur[None, :, None], prev[None, :, None],
@@ -341,8 +335,7 @@ class StreamingEncoder:
         valid = torch.from_numpy(snap.valid.copy())[None]                       # (1,N,T)
         pos = torch.where(valid[..., None], self._rel(snap.position)[None], 0.0)
         rec = torch.from_numpy(np.nan_to_num(snap.heading).astype(np.float32))[None] * valid
-        types = torch.from_numpy(np.array([agent_type_index(x) if isinstance(x, str) else int(x)
-                                           for x in snap.type], np.int64))[None]
+        types = torch.from_numpy(type_indices(snap.type))[None]
         lanes = self._lane_tensors(snap.position[snap.valid], self._light_seq(ks))
         ones = torch.ones(1, n, dtype=torch.bool)
         frame = torch.zeros(1, n, 2)

@@ -74,6 +74,23 @@ def cached_lane_vectors(hd_map: HDMap | None, vector_length: float) -> dict:
     return hit
 
 
+def nearest_distance(points: np.ndarray, centers: np.ndarray) -> torch.Tensor:
+    """(P,) float32 distance of each of ``points`` (P, 2) to the nearest of ``centers`` (C, 2):
+    a BLAS cdist in chunks of centers (C can be N x T history positions)."""
+    m = torch.from_numpy(np.asarray(points, np.float32))
+    c = torch.from_numpy(np.asarray(centers, np.float32))
+    d = torch.full((len(m),), float('inf'))
+    for i in range(0, len(c), 4096):
+        d = torch.minimum(d, torch.cdist(m, c[i:i + 4096]).amin(dim=1))
+    return d
+
+
+def type_indices(agent_types) -> np.ndarray:
+    """(N,) int64 rows of ``vocab.AGENT_TYPES`` from type strings or integer codes."""
+    return np.array([agent_type_index(x) if isinstance(x, str) else int(x)
+                     for x in agent_types], np.int64)
+
+
 def light_states(vectors: dict, keep: np.ndarray, lights, steps: int) -> np.ndarray:
     """(len(keep), steps) long light index of the kept lane vectors at every history step.
 
@@ -104,12 +121,7 @@ def select_lanes(vectors: dict, origin: np.ndarray, centers: np.ndarray, lights,
     mid = 0.5 * (start + end)
     if len(mid) and len(centers):
         # float32 cdist (BLAS) in chunks of centers: C can be N x T history positions.
-        m = torch.from_numpy(mid.astype(np.float32))
-        c = torch.from_numpy(np.asarray(centers, np.float32))
-        d = torch.full((len(mid),), float('inf'))
-        for i in range(0, len(c), 4096):
-            d = torch.minimum(d, torch.cdist(m, c[i:i + 4096]).amin(dim=1))
-        d = d.double().numpy()
+        d = nearest_distance(mid, centers).double().numpy()
         keep = np.nonzero(d <= cfg.map_radius)[0]
         if len(keep) > cfg.max_lane_vectors:
             keep = keep[np.argsort(d[keep], kind='stable')[:cfg.max_lane_vectors]]
@@ -217,8 +229,7 @@ def assemble_sample(*, agent_ids, agent_types, view_pos: list[np.ndarray],
     target = np.where(target_valid[..., None], np.asarray(target, np.float64) - origin, 0.0)
     is_target = np.zeros(n, bool) if is_target is None else np.asarray(is_target, bool)
     is_av = np.zeros(n, bool) if is_av is None else np.asarray(is_av, bool)
-    types = np.array([agent_type_index(x) if isinstance(x, str) else int(x)
-                      for x in agent_types], np.int64).reshape(n)
+    types = type_indices(agent_types).reshape(n)
 
     centers = np.concatenate((frame_pos[keep], pos[valid]))
     if lane_vectors is None:
