@@ -1,27 +1,50 @@
 #!/usr/bin/env bash
 # Retrains the shipped checkpoint on CPU (MODEL_CARD.md says how the shipped one was made):
-#   1. synthesize the data with copad-sim's realistic profile (the default): TRAIN_SCENES train +
-#      VAL_SCENES val scenes, seed 21 (every junction type of the profile, in turn);
-#   2. train the compact streaming config (config/shipped_compact.yaml) for TRAIN_MIN minutes on
-#      2 CPU threads, a checkpoint every epoch (RESUME=1 continues an interrupted run);
-#   3. export the best epoch (safetensors weights + JSON config) and evaluate it
+#   1. synthesize the data with copad-sim's realistic profile (the default), three seeds into one
+#      root: seed 21 = SCENES_PER_SEED train + VAL_SCENES val scenes (ids from 10000), seeds 22
+#      and 23 = SCENES_PER_SEED train scenes each (ids from 20000 and 30000); every junction type
+#      of the profile in turn;
+#   2. stage 1: the compact streaming config (config/shipped_compact.yaml) on the seed-21 train
+#      scenes, 4 epochs of a 5-epoch cosine (lr 3e-4), 2 CPU threads;
+#   3. stage 2: a warm restart from stage 1's best epoch on all train scenes (fresh AdamW, cosine
+#      over STAGE2_EPOCHS from lr 2e-4), the cache prepared by 2 processes first, at most
+#      STAGE2_MIN minutes of training (a checkpoint every epoch; RESUME=1 continues either stage);
+#   4. export the best epoch of stage 2 (safetensors weights + JSON config) and evaluate it
 #      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PY=.venv/bin/python
 DATA=${DATA:-.data/sim2}
-RUN=${RUN:-build/train_stream}
-TRAIN_SCENES=${TRAIN_SCENES:-3500}
+STAGE1=${STAGE1:-build/train_stream}
+STAGE2=${STAGE2:-build/train_big}
+SCENES_PER_SEED=${SCENES_PER_SEED:-3500}
 VAL_SCENES=${VAL_SCENES:-300}
-TRAIN_MIN=${TRAIN_MIN:-100}
+STAGE1_MIN=${STAGE1_MIN:-100}
+STAGE2_EPOCHS=${STAGE2_EPOCHS:-2}
+STAGE2_MIN=${STAGE2_MIN:-110}
 WORKERS=${WORKERS:-2}
+CONFIG=src/copad_predictor/copad_predictor/config/shipped_compact.yaml
+TRAIN_DIR=$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/train/data
 if [ ! -d "$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ]; then
-  .venv/bin/copad-sim -o "$DATA" --scenes-train "$TRAIN_SCENES" --scenes-val "$VAL_SCENES" \
+  .venv/bin/copad-sim -o "$DATA" --scenes-train "$SCENES_PER_SEED" --scenes-val "$VAL_SCENES" \
     --seed 21 --workers "$WORKERS"
 fi
-.venv/bin/copad-train --data "$DATA" --out "$RUN" \
-  --config src/copad_predictor/copad_predictor/config/shipped_compact.yaml \
-  --seed 7 --threads 2 --time-budget-min "$TRAIN_MIN" --max-val-scenes 100 \
-  --cache-dir build/cache ${RESUME:+--resume}
-$PY tools/export_checkpoint.py "$RUN/best.pt" src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
+for seed_first in 22:20000 23:30000; do
+  seed=${seed_first%:*}; first=${seed_first#*:}
+  if [ ! -f "$TRAIN_DIR/$first.csv" ]; then
+    .venv/bin/copad-sim -o "$DATA" --scenes-train "$SCENES_PER_SEED" --scenes-val 0 \
+      --seed "$seed" --first-scene-id "$first" --workers "$WORKERS"
+  fi
+done
+# Stage 1: seed 21's train scenes are the first SCENES_PER_SEED ids.
+.venv/bin/copad-train --data "$DATA" --out "$STAGE1" --config "$CONFIG" \
+  --seed 7 --threads 2 --epochs 5 --stop-after-epoch 4 --time-budget-min "$STAGE1_MIN" \
+  --max-train-scenes "$SCENES_PER_SEED" --max-val-scenes 100 --cache-dir build/cache_stream \
+  ${RESUME:+--resume}
+# Stage 2: every train scene, warm restart from stage 1.
+.venv/bin/copad-train --data "$DATA" --out "$STAGE2" --config "$CONFIG" --set lr=2e-4 \
+  --init-from "$STAGE1/best.pt" --seed 8 --threads 2 --epochs "$STAGE2_EPOCHS" \
+  --time-budget-min "$STAGE2_MIN" --max-val-scenes 100 --cache-dir build/cache_stream \
+  --prepare-workers 2 ${RESUME:+--resume}
+.venv/bin/python tools/export_checkpoint.py "$STAGE2/best.pt" \
+  src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
 DATA="$DATA" bash tools/eval_shipped.sh

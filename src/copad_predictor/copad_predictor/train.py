@@ -9,6 +9,8 @@ epoch: ``RUN/last.pt`` (model + optimizer + scheduler + progress), ``RUN/best.pt
 minFDE on the TARGET_AGENT), one row of ``RUN/metrics.csv``; ``RUN/config.yaml`` holds the config.
 ``--resume`` continues from ``RUN/last.pt``, including a run stopped in the middle of an epoch by
 ``--time-budget-min`` (the rest of that epoch is trained with the same sample order).
+``--init-from CKPT`` starts a new run (fresh optimizer and cosine schedule) from the weights of
+another run's checkpoint of the same architecture (fine-tuning, a warm restart on more data).
 
 Distributed: run under ``torchrun --nproc_per_node P -m copad_predictor.train ...``; gloo on
 CPU, NCCL on CUDA, a DistributedSampler per rank, validation sums all-reduced, only rank 0 writes.
@@ -75,6 +77,39 @@ def setup_distributed():
     return world, rank, device
 
 
+_PREPARE: dict = {}
+
+
+def _prepare_init(specs) -> None:
+    from .data.dataset import SceneDataset
+    for name, (root, split, cfg, cache_dir, ids) in specs.items():
+        _PREPARE[name] = SceneDataset(root, split, cfg, cache_dir=cache_dir, scene_ids=ids)
+
+
+def _prepare_one(job) -> bool:
+    name, i = job
+    ds = _PREPARE[name]
+    before = ds.stats['misses']
+    ds[i]
+    return ds.stats['misses'] > before
+
+
+def prepare_cache(datasets, workers: int) -> int:
+    """Fill the preprocessing cache of ``datasets`` (SceneDatasets) with ``workers`` processes:
+    each scene is read, fused and turned into a sample once (the cache writes are atomic).
+    Returns the number of scenes preprocessed (the others were cached already)."""
+    import multiprocessing as mp
+    from tqdm import tqdm
+    specs = {k: (ds.root, ds.split, ds.cfg, ds.cache.dir, ds.scene_ids)
+             for k, ds in enumerate(datasets)}
+    jobs = [(k, i) for k, ds in enumerate(datasets) for i in range(len(ds))]
+    with mp.get_context('spawn').Pool(workers, initializer=_prepare_init,
+                                      initargs=(specs,)) as pool:
+        done = list(tqdm(pool.imap_unordered(_prepare_one, jobs, chunksize=16), total=len(jobs),
+                         desc='preparing cache', unit='scene', file=sys.stderr, mininterval=2.0))
+    return int(sum(done))
+
+
 def build_config(args, resume_ckpt: dict | None) -> CoPADConfig:
     cfg = CoPADConfig.load_yaml(args.config) if args.config else CoPADConfig()
     if args.set:
@@ -104,6 +139,11 @@ def train(args) -> dict:
     if args.resume and last.is_file():
         resume_ckpt, _ = load_checkpoint(last, map_location='cpu')
     cfg = build_config(args, resume_ckpt)
+    init_sd = None
+    if args.init_from and resume_ckpt is None:
+        init_ckpt, init_cfg = load_checkpoint(args.init_from, map_location='cpu')
+        init_sd = init_ckpt['state_dict']
+        differs = init_cfg.diff(cfg)
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -117,10 +157,23 @@ def train(args) -> dict:
                                                                         args.val_split) else None
     if not len(train_ds):
         raise SystemExit(f'no training scenes under {args.data}')
+    if args.prepare_workers and cache is not False and is_main:
+        n = prepare_cache([d for d in (train_ds, val_ds) if d is not None], args.prepare_workers)
+        print(f'cache prepared: {n} scenes preprocessed, the rest were cached', file=sys.stderr)
     sampler = DistributedSampler(train_ds, num_replicas=world, rank=rank, shuffle=True,
                                  seed=args.seed, drop_last=False)
 
     model = CoPAD(cfg).to(device)
+    if init_sd is not None:
+        try:
+            model.load_state_dict({k: v.float() for k, v in init_sd.items()})
+        except RuntimeError as exc:
+            raise ConfigMismatchError(
+                f'--init-from {args.init_from}: its weights do not fit this run\'s architecture '
+                f'(configs differ in: {", ".join(differs) or "nothing"}): {exc}', differs) from None
+        if is_main:
+            print(f'initialised from {args.init_from} (config differences: '
+                  f'{", ".join(differs) or "none"})', file=sys.stderr)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, cfg.epochs))
     start_epoch, skip_batches, best = 0, 0, math.inf
@@ -152,7 +205,8 @@ def train(args) -> dict:
     history = []
     stopped = False
     from tqdm import tqdm
-    for epoch in range(start_epoch, cfg.epochs):
+    last_epoch = min(cfg.epochs, args.stop_after_epoch or cfg.epochs)
+    for epoch in range(start_epoch, last_epoch):
         sampler.set_epoch(epoch)
         skip = skip_batches * cfg.batch_size if epoch == start_epoch else 0
         loader = DataLoader(train_ds, batch_size=cfg.batch_size, sampler=SkipSampler(sampler, skip),
@@ -262,10 +316,19 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument('--max-val-scenes', type=int)
     ap.add_argument('--val-split', default='val')
     ap.add_argument('--resume', action='store_true', help='continue from RUN/last.pt')
+    ap.add_argument('--stop-after-epoch', type=int, metavar='E',
+                    help='stop after epoch E of the schedule (which still spans --epochs); '
+                         '--resume continues')
+    ap.add_argument('--init-from', metavar='CKPT',
+                    help='start from these weights (same architecture), new optimizer and '
+                         'schedule; ignored when --resume finds RUN/last.pt')
     ap.add_argument('--time-budget-min', type=float, help='stop (with a checkpoint) after M min')
     ap.add_argument('--cache-dir', help='preprocessing cache (default $COPAD_CACHE_DIR or '
                                         '~/.cache/copad_predictor/samples)')
     ap.add_argument('--no-cache', action='store_true')
+    ap.add_argument('--prepare-workers', type=int, default=0, metavar='P',
+                    help='fill the preprocessing cache with P processes before training '
+                         '(default 0: each scene is preprocessed when epoch 1 first reads it)')
     ap.add_argument('--threads', type=int, default=0, help='torch CPU threads (0 = default)')
     return ap
 

@@ -79,6 +79,54 @@ def test_train_resume_and_time_budget(dataset, tmp_path):
         main(c2 + ['--resume', '--set', 'num_anchors=3'])
 
 
+def test_init_from_starts_a_new_schedule_from_the_weights(dataset, tmp_path):
+    from copad_predictor.checkpoint import load_checkpoint
+    from copad_predictor.config import ConfigMismatchError
+    from copad_predictor.train import main
+    root, cfg = dataset
+    first, second = tmp_path / 'first', tmp_path / 'second'
+    common = ['--data', str(root), '--config', str(cfg), '--no-cache']
+    assert main(common + ['--out', str(first), '--epochs', '2']) == 0
+    src, _ = load_checkpoint(first / 'last.pt')
+    # the cache prepared by 2 processes serves the epoch (every read a hit)
+    from copad_predictor.config import CoPADConfig
+    from copad_predictor.data.dataset import SceneDataset
+    from copad_predictor.train import prepare_cache
+    ds = SceneDataset(root, 'train', CoPADConfig.load_yaml(cfg), cache_dir=tmp_path / 'prep')
+    assert prepare_cache([ds], 2) == len(ds) > 0
+    assert prepare_cache([ds], 2) == 0                  # all cached now
+    ds[0]
+    assert ds.stats == {'hits': 1, 'misses': 0}
+    # --stop-after-epoch: epoch 1 of a 2-epoch cosine, then resume finishes it
+    part = tmp_path / 'part'
+    assert main(common + ['--out', str(part), '--epochs', '2', '--stop-after-epoch', '1',
+                          '--set', 'lr=2e-4', '--init-from', str(first / 'last.pt')]) == 0
+    assert [r['epoch'] for r in _rows(part / 'metrics.csv')] == ['1']
+    assert main(common + ['--out', str(part), '--epochs', '2', '--set', 'lr=2e-4',
+                          '--resume']) == 0
+    rows = _rows(part / 'metrics.csv')
+    assert [r['epoch'] for r in rows] == ['1', '2']
+    assert float(rows[1]['lr']) == pytest.approx(1e-4)  # 2e-4 * (1 + cos(pi / 2)) / 2
+    # lr 0: nothing moves, so the new run holds the source's weights exactly
+    assert main(common + ['--out', str(tmp_path / 'frozen'), '--epochs', '1', '--set', 'lr=0',
+                          '--init-from', str(first / 'last.pt')]) == 0
+    frozen, _ = load_checkpoint(tmp_path / 'frozen' / 'last.pt')
+    assert all(torch.equal(src['state_dict'][k].float(), frozen['state_dict'][k].float())
+               for k in src['state_dict'])
+    assert main(common + ['--out', str(second), '--epochs', '1', '--set', 'lr=1e-4',
+                          '--init-from', str(first / 'last.pt')]) == 0
+    rows = _rows(second / 'metrics.csv')
+    assert [r['epoch'] for r in rows] == ['1']          # epoch 1 of a new run, not epoch 3
+    assert float(rows[0]['lr']) == pytest.approx(1e-4)  # the new schedule's first lr
+    ck, _ = load_checkpoint(second / 'last.pt')
+    moved = [k for k in src['state_dict'] if not torch.equal(src['state_dict'][k].float(),
+                                                            ck['state_dict'][k].float())]
+    assert moved                                        # trained on from those weights
+    with pytest.raises(ConfigMismatchError, match='hidden_dim'):
+        main(common + ['--out', str(tmp_path / 'third'), '--epochs', '1', '--set',
+                       'hidden_dim=24', 'step_dim=24', '--init-from', str(first / 'last.pt')])
+
+
 def test_eval_outputs(dataset, tmp_path):
     from copad_predictor.evaluate import main as eval_main
     from copad_predictor.train import main

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .generate import GenerateConfig, generate, with_ranges
+from .generate import FIRST_SCENE_ID, GenerateConfig, generate, with_ranges
 from .junctions import JUNCTIONS, PROFILES
 
 
@@ -75,6 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='simulated seconds before the first scene of a run (default 60)')
     p.add_argument('--stride', type=_positive_float, default=10.0, metavar='S',
                    help='seconds between the starts of consecutive scenes of a run (default 10)')
+    p.add_argument('--first-scene-id', type=_non_negative, default=FIRST_SCENE_ID, metavar='ID',
+                   help=f'id of the first scene written (default {FIRST_SCENE_ID}); to add '
+                        'the scenes of another seed to an existing folder, start past its ids '
+                        '(existing ids are refused, never overwritten)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p
 
@@ -86,8 +90,13 @@ def main(argv: list[str] | None = None) -> int:
                          warmup_s=args.warmup, stride_s=args.stride,
                          windows_per_run=args.windows_per_run)
     cfg = with_ranges(cfg, args.av_range, args.rsu_range)
-    summary = generate(args.out, cfg, args.scenes_train, args.scenes_val, workers=args.workers,
-                       progress=not args.quiet)
+    try:
+        summary = generate(args.out, cfg, args.scenes_train, args.scenes_val,
+                           workers=args.workers, progress=not args.quiet,
+                           first_scene_id=args.first_scene_id)
+    except FileExistsError as exc:
+        print(f'copad-sim: {exc}', file=sys.stderr)
+        return 2
     n = sum(summary['scenes'].values())
     print(f'copad-sim: wrote {n} scenes (train {summary["scenes"]["train"]}, '
           f'val {summary["scenes"]["val"]}) to {args.out} in {summary["seconds"]:.1f} s: '

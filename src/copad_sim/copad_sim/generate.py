@@ -163,13 +163,14 @@ def _n_agents(scene: Scene) -> int:
     return int(len(np.unique(scene.ground_truth.track_id))) if scene.ground_truth is not None else 0
 
 
-def _drive(cfg: GenerateConfig, counts: dict[str, int], results_of):
+def _drive(cfg: GenerateConfig, counts: dict[str, int], results_of,
+           first_scene_id: int = FIRST_SCENE_ID):
     """The round logic shared by the in-memory and the staged paths.
 
     ``results_of(tasks)`` yields (task, items) in task order, one item per valid scene of the
     run. Yields (split, scene id, task, item) until each split has ``counts[split]`` items.
     """
-    next_id = FIRST_SCENE_ID
+    next_id = int(first_scene_id)
     for split in SPLITS:
         need = int(counts.get(split, 0))
         run_index = 0
@@ -200,7 +201,8 @@ def _pool(workers: int):
     return mp.get_context('spawn').Pool(workers)
 
 
-def iter_scenes(cfg: GenerateConfig, counts: dict[str, int], workers: int = 1):
+def iter_scenes(cfg: GenerateConfig, counts: dict[str, int], workers: int = 1,
+                first_scene_id: int = FIRST_SCENE_ID):
     """Yield (split, scene) in memory until each split has ``counts[split]`` scenes, ids
     assigned. The scenes do not depend on ``workers``."""
     pool = _pool(workers) if workers > 1 else None
@@ -209,7 +211,7 @@ def iter_scenes(cfg: GenerateConfig, counts: dict[str, int], workers: int = 1):
             args = [(t, cfg) for t in tasks]
             return pool.imap(_worker, args) if pool is not None else map(_worker, args)
 
-        for split, sid, _task, scene in _drive(cfg, counts, results_of):
+        for split, sid, _task, scene in _drive(cfg, counts, results_of, first_scene_id):
             scene.scene_id = sid
             yield split, scene
     finally:
@@ -238,12 +240,15 @@ def _move_staged(stage: Path, out: Path, split: str, tmp_id: str, sid: str,
 
 
 def generate(out: str | os.PathLike, cfg: GenerateConfig, n_train: int, n_val: int,
-             workers: int = 1, progress: bool = True) -> dict:
+             workers: int = 1, progress: bool = True,
+             first_scene_id: int = FIRST_SCENE_ID) -> dict:
     """Write ``n_train`` + ``n_val`` scenes under ``out`` (the V2X-Seq-TFD root).
 
     With one worker the scenes are written as they come. With several, each worker process also
     writes its scenes (writing costs about as much as simulating) into a staging folder under
     ``out``, and this process moves them to their final ids; the files are the same either way.
+    ``first_scene_id`` lets a second seed add scenes to an existing root (ids first_scene_id,
+    first_scene_id + 1, ...); an id whose files exist already is refused before anything runs.
     Returns a summary: scenes per split, seconds, scenes/s, agents per scene (ground truth).
     """
     from tqdm import tqdm
@@ -251,12 +256,13 @@ def generate(out: str | os.PathLike, cfg: GenerateConfig, n_train: int, n_val: i
     out = Path(out)
     counts = {'train': n_train, 'val': n_val}
     total = n_train + n_val
+    _refuse_existing_ids(out, int(first_scene_id), total)
     t0 = time.perf_counter()
     agents = []
     done = {s: 0 for s in SPLITS}
     with tqdm(total=total, unit='scene', disable=not progress, desc='copad-sim') as bar:
         if workers <= 1:
-            for split, scene in iter_scenes(cfg, counts):
+            for split, scene in iter_scenes(cfg, counts, first_scene_id=first_scene_id):
                 write_scene(out, scene)
                 done[split] += 1
                 agents.append(_n_agents(scene))
@@ -269,8 +275,8 @@ def generate(out: str | os.PathLike, cfg: GenerateConfig, n_train: int, n_val: i
                 def results_of(tasks):
                     return pool.imap(_staging_worker, [(t, cfg, stage_root) for t in tasks])
 
-                for split, sid, task, (tmp_id, intersect_id, n) in _drive(cfg, counts,
-                                                                            results_of):
+                for split, sid, task, (tmp_id, intersect_id, n) in _drive(
+                        cfg, counts, results_of, first_scene_id):
                     _move_staged(_stage_dir(stage_root, task), out, split, tmp_id, sid,
                                  intersect_id)
                     done[split] += 1
@@ -285,6 +291,27 @@ def generate(out: str | os.PathLike, cfg: GenerateConfig, n_train: int, n_val: i
             'mean_agents': float(np.mean(agents)) if agents else 0.0,
             'min_agents': int(min(agents)) if agents else 0,
             'max_agents': int(max(agents)) if agents else 0}
+
+
+def _refuse_existing_ids(out: Path, first: int, count: int) -> None:
+    """Raise FileExistsError if a scene id in [first, first + count) has files under ``out``
+    (in either split), so adding a seed never overwrites scenes of another."""
+    from copad_dataset.layout import view_csv
+
+    for split in SPLITS:
+        folder = view_csv(out, 'vehicle', split, str(first)).parent
+        if not folder.is_dir():
+            continue
+        for f in folder.glob('*.csv'):
+            if f.stem.isdigit() and first <= int(f.stem) < first + count:
+                raise FileExistsError(
+                    f'{f}: scene id {f.stem} exists already; choose --first-scene-id past '
+                    f'the ids of {folder} (e.g. {_next_free_id(folder)})')
+
+
+def _next_free_id(folder: Path) -> int:
+    ids = [int(f.stem) for f in folder.glob('*.csv') if f.stem.isdigit()]
+    return max(ids) + 1 if ids else FIRST_SCENE_ID
 
 
 def with_ranges(cfg: GenerateConfig, av_range: float, rsu_range: float) -> GenerateConfig:

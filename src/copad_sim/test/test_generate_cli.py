@@ -109,3 +109,23 @@ def test_legacy_profile_writes_the_legacy_junctions(tmp_path):
     s = read_scene(out, 'train', '10000')
     assert s.intersect_id == 'sim-4way#101-1_po'
     assert (out / 'maps' / 'hdmap101.json').is_file()
+
+
+def test_a_second_seed_adds_scenes_past_the_ids_and_never_overwrites(written, tmp_path, capsys):
+    import shutil
+    out = tmp_path / 'two_seeds'
+    shutil.copytree(written, out)
+    before = {p: p.read_bytes() for p in out.rglob('*.csv')}
+    ids_before = set(list_scenes(out, 'train'))
+    # an id range that overlaps the first seed's scenes is refused, with the file named
+    assert main(['-o', str(out), '--first-scene-id', '10001'] + ARGS[:-1] + ['--seed', '12',
+                                                                            '--quiet']) == 2
+    err = capsys.readouterr().err
+    assert 'exists already' in err and '10001.csv' in err
+    args = ['--scenes-train', '2', '--scenes-val', '0', '--seed', '12', '--warmup', '40',
+            '--windows-per-run', '2', '--quiet']
+    assert main(['-o', str(out), '--first-scene-id', '20000'] + args) == 0
+    ids_after = set(list_scenes(out, 'train'))
+    assert ids_after - ids_before == {'20000', '20001'}
+    assert list_scenes(out, 'val') == list_scenes(written, 'val')
+    assert all(p.read_bytes() == b for p, b in before.items())     # the first seed untouched
