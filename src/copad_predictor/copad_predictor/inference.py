@@ -10,11 +10,6 @@ tolerance, ``test_streaming.py``):
 - ``streaming=False``: the full forward over the whole 5 s buffer every frame (for comparison
   and for two-view 'ia' / 'ic' checkpoints, which do not stream).
 
-``backend='onnxruntime'`` (default) runs the streaming frame's pooling and head on ONNX Runtime
-(``onnx_stages.py``: the same weights and graph, less per-operator overhead); ``'torch'`` keeps
-everything in PyTorch. Without onnxruntime, or if the export fails, PyTorch is used and
-``problem`` says why.
-
 The map's lane vectors are computed once per map (not per frame).
 """
 from __future__ import annotations
@@ -57,10 +52,8 @@ class Forecaster:
     """
 
     def __init__(self, checkpoint: str | None = '', device: str = 'cpu', num_threads: int = 2,
-                 streaming: bool = True, max_agents: int = 512, backend: str = 'onnxruntime'):
+                 streaming: bool = True, max_agents: int = 512):
         self.model = self.cfg = None
-        self.num_threads = int(num_threads)
-        self.backend_requested = backend
         self.problem = ''
         self.streaming_requested = bool(streaming)
         self.stream = None
@@ -88,35 +81,22 @@ class Forecaster:
                 self.model = None
         if self.model is not None and self.streaming_requested:
             if self.cfg.num_views == 1:
-                self._start_stream()
+                from copad_predictor.streaming import StreamingEncoder
+                self.stream = StreamingEncoder(self.model, self.cfg, self.max_agents)
             else:
                 self.problem = (f'fusion={self.cfg.fusion!r} checkpoints do not stream: full '
                                 'forward every frame')
         self.name = f'copad:{path.name}' if self.model is not None else 'constant_velocity'
 
-    def _start_stream(self) -> None:
-        from copad_predictor.onnx_stages import make_stages
-        from copad_predictor.streaming import StreamingEncoder
-        stages, problem = make_stages(self.model, self.backend_requested, self.num_threads)
-        if problem:
-            self.problem = problem
-        self.stream = StreamingEncoder(self.model, self.cfg, self.max_agents, stages)
-
-    @property
-    def backend(self) -> str:
-        """What runs the streaming frame's pooling and head ('torch' / 'onnxruntime')."""
-        return self.stream.stages.name if self.stream is not None else 'torch'
-
     @classmethod
     def from_model(cls, model, cfg, *, streaming: bool = True, max_agents: int = 512,
-                   name: str = 'copad:in-memory', backend: str = 'torch',
-                   num_threads: int = 1) -> 'Forecaster':
+                   name: str = 'copad:in-memory') -> 'Forecaster':
         """A forecaster around an in-memory model (tests, offline tools)."""
-        f = cls('none', streaming=streaming, max_agents=max_agents, backend=backend,
-                num_threads=num_threads)
+        f = cls('none', streaming=streaming, max_agents=max_agents)
         f.model, f.cfg, f.problem, f.name = model.eval(), cfg, '', name
         if streaming and cfg.num_views == 1:
-            f._start_stream()
+            from copad_predictor.streaming import StreamingEncoder
+            f.stream = StreamingEncoder(model, cfg, max_agents)
         return f
 
     @property
@@ -131,8 +111,7 @@ class Forecaster:
 
     def stats(self) -> dict:
         """Diagnostics values (the node publishes them as KeyValues)."""
-        out = {'inference': self.mode, 'backend': self.backend,
-               'model_ms': round(self.last_model_ms, 2),
+        out = {'inference': self.mode, 'model_ms': round(self.last_model_ms, 2),
                'model_fallbacks': self.fallbacks}
         if self.stream is not None:
             s = self.stream.stats

@@ -158,10 +158,6 @@ PARAMETERS = [Spec(*a, **k) for *a, k in [
     ('diagnostics_period_s', 1.0, 'diagnostics period [s]', dict(read_only=True, lo=0.1, hi=60.0)),
     ('streaming', True, "encode only each frame's new step (cached past steps); false = full "
      'recompute every frame, for comparison', dict(read_only=True)),
-    ('backend', 'onnxruntime', "what runs the streaming frame's pooling and head: onnxruntime "
-     '(same weights, less per-operator overhead) or torch; without onnxruntime: torch, warned',
-     dict(read_only=True, pattern=re.compile(r'^(onnxruntime|torch)$'),
-          expect='onnxruntime or torch')),
     ('caps.max_tracks_per_message', 65536, 'a fused frame claiming more tracks is dropped before '
      'it is decoded', dict(read_only=True, lo=1, hi=1_000_000)),
     ('caps.max_map_lanes', 100000, 'a map with more lanes is refused', dict(read_only=True, lo=1,
@@ -209,8 +205,7 @@ class PredictorNode(Node):
         self.last_problem = ''
 
         kwargs = dict(device=self.device, num_threads=self.num_threads,
-                      streaming=v['streaming'], max_agents=self.max_agents,
-                      backend=v['backend'])
+                      streaming=v['streaming'], max_agents=self.max_agents)
         self.forecaster = Forecaster(self.checkpoint, **kwargs)
         self.live = LivePredictor(self.forecaster, max_agents=self.max_agents,
                                   drop_after_s=v['drop_after_s'],

@@ -83,16 +83,12 @@ class StreamingEncoder:
     #: Catching up more new steps than this at once costs more than a rebuild.
     MAX_CATCH_UP = 12
 
-    def __init__(self, model, cfg: CoPADConfig, max_agents: int = 512, stages=None):
+    def __init__(self, model, cfg: CoPADConfig, max_agents: int = 512):
         if cfg.num_views != 1:
             raise ValueError(f'streaming needs a single-view model (fusion none/kf), got '
                              f'fusion={cfg.fusion!r}')
         self.model, self.cfg = model, cfg
         self.enc = model.encoders[0]
-        if stages is None:
-            from .onnx_stages import TorchStages
-            stages = TorchStages(model)
-        self.stages = stages           # the frame-dependent pooling and head (onnx_stages.py)
         self.T = cfg.history_steps
         self.R = cfg.history_steps                 # ring length (>= k_p and heading look-back)
         if cfg.pta_kp >= self.R or cfg.heading_lookback >= self.R:
@@ -391,8 +387,8 @@ class StreamingEncoder:
         age = torch.arange(self.T - 1, -1, -1, dtype=torch.float32) * STEP_S
         vt = torch.from_numpy(valid)
         rel = relative_pose(pos, theta, fp, cos, sin, age)
-        h = self.stages.pooled(kv, rel, vt) * vt.any(dim=-1, keepdim=True).float()  # (Na, hidden)
+        h = enc.pooled(kv, rel, vt) * vt.any(dim=-1, keepdim=True).float()     # (Na, hidden)
         mask = torch.ones(1, na, dtype=torch.bool)
         h = model.global_interaction(h[None], fp[None], cos[None], sin[None], mask)
-        out = self.stages.decode(h, pos[None, None], vt[None, None], fh[None])
+        out = model.decode(h, pos[None, None], vt[None, None], fh[None])
         return out, {'frame_pos': fpos, 'frame_heading': fhead}

@@ -129,13 +129,11 @@ def reference(model, cfg, frames: list[TrackArrays], lights: list[dict], hd_map,
 
 
 def run_stream(model, cfg, stream: Stream, hd_map, steps=None, live=None, start=0,
-               check_every=1, ref_start=None, skip_predict=(), backend='torch'):
+               check_every=1, ref_start=None, skip_predict=()):
     """Feed frames start..steps-1; at checked frames compare with the reference over
     frames ref_start..k (default: the stream start). Returns (live, checked frames, max errs)."""
     steps = stream.steps if steps is None else steps
-    live = live or LivePredictor(Forecaster.from_model(model, cfg, streaming=True,
-                                                       backend=backend))
-    assert live.forecaster.backend == backend, live.forecaster.problem
+    live = live or LivePredictor(Forecaster.from_model(model, cfg, streaming=True))
     ref_start = start if ref_start is None else ref_start
     errs, checked = [0.0, 0.0], 0
     for k in range(start, steps):
@@ -370,63 +368,3 @@ def test_shipped_checkpoint_streams():
     assert checked >= 9
     print('shipped checkpoint: max abs error %.2e m, %.2e' % tuple(errs))
     assert errs[0] <= 1e-4 and errs[1] <= PROB_TOL, errs
-
-
-# ---- the frame-dependent stages on ONNX Runtime (the node's default backend) -------------------
-
-def test_onnxruntime_stages_equal_the_full_forward(tiny_model):
-    pytest.importorskip('onnxruntime')
-    model, cfg = tiny_model
-    live, checked, errs = run_stream(model, cfg, Stream(1, agents=10, steps=45, gap_rate=0.1),
-                                     small_map(), check_every=4, backend='onnxruntime')
-    assert checked >= 10
-    _assert_close(errs)
-    assert live.forecaster.stats()['backend'] == 'onnxruntime'
-
-
-def test_onnxruntime_stages_with_zero_and_one_agent(tiny_model):
-    pytest.importorskip('onnxruntime')
-    model, cfg = tiny_model
-    stream = Stream(3, agents=1, steps=35, gap_rate=0.0, birth_late=False)
-    del stream.tracks[100][1][20]
-    _, checked, errs = run_stream(model, cfg, stream, small_map(), backend='onnxruntime')
-    assert checked == 33
-    _assert_close(errs)
-
-
-@pytest.mark.parametrize('changes', [dict(mode_attention=False, num_anchors=0),
-                                     dict(smooth_basis=0, kinematic_prior=False)])
-def test_onnxruntime_stages_follow_the_ablation_switches(changes):
-    pytest.importorskip('onnxruntime')
-    model, cfg = _model(1, **changes)
-    _, checked, errs = run_stream(model, cfg, Stream(11, agents=6, steps=60), small_map(),
-                                  check_every=6, backend='onnxruntime')
-    _assert_close(errs)
-    assert checked >= 8
-
-
-def test_shipped_checkpoint_streams_on_onnxruntime():
-    """What the node runs by default: the shipped checkpoint, ONNX Runtime stages."""
-    pytest.importorskip('onnxruntime')
-    from copad_predictor.inference import SHIPPED_CHECKPOINT
-    from copad_predictor.checkpoint import load_model
-    model, cfg, _ = load_model(SHIPPED_CHECKPOINT)
-    cfg = cfg.replace(max_lane_vectors=10_000)
-    _, checked, errs = run_stream(model, cfg, Stream(14, agents=12, steps=70), small_map(),
-                                  check_every=7, backend='onnxruntime')
-    assert checked >= 9
-    print('shipped checkpoint, onnxruntime: max abs error %.2e m, %.2e' % tuple(errs))
-    assert errs[0] <= 1e-4 and errs[1] <= PROB_TOL, errs
-
-
-def test_unknown_backend_is_refused_and_a_failed_export_falls_back(tiny_model, monkeypatch):
-    from copad_predictor import onnx_stages
-    model, cfg = tiny_model
-    with pytest.raises(ValueError, match='backend'):
-        onnx_stages.make_stages(model, 'tensorrt')
-
-    def broken(*a, **k):
-        raise RuntimeError('no exporter here')
-    monkeypatch.setattr(onnx_stages, '_export', broken)
-    f = Forecaster.from_model(model, cfg, streaming=True, backend='onnxruntime')
-    assert f.backend == 'torch' and 'export failed' in f.problem

@@ -17,7 +17,6 @@ copad_predictor:
     max_future_stamp_s: 5.0   # a frame this far ahead is dropped unless the next one confirms the jump
     diagnostics_period_s: 1.0
     streaming: true           # encode only each frame's new step (cached past steps); false = full recompute
-    backend: onnxruntime      # onnxruntime | torch: what runs the streaming frame's pooling and head
     caps:                     # bounded resources (README "Bounded resources"); a message over a cap is refused, counted
       max_tracks_per_message: 65536   # a fused frame claiming more tracks is dropped before it is decoded
       max_map_lanes: 100000
