@@ -141,6 +141,23 @@ def test_anchor_steps_and_interpolation():
     assert interpolation_matrix((), 50).shape == (50, 0)
 
 
+def test_mixer_token_mixing_equals_the_mlp_over_the_transposed_tokens():
+    """MixerBlock.mix_tokens (token-major products, the fast path) is the token MLP applied to
+    the transposed tokens: same outputs and same gradients."""
+    from copad_predictor.model.decoder import MixerBlock
+    torch.manual_seed(3)
+    block = MixerBlock(tokens=10, dim=16, token_ratio=2, channel_ratio=2, dropout=0.0)
+    z = torch.randn(2, 3, 6, 10, 16, requires_grad=True)
+    fast = block.mix_tokens(z)
+    literal = block.token_mlp(z.transpose(-1, -2)).transpose(-1, -2)
+    assert fast.shape == z.shape
+    assert torch.allclose(fast, literal, atol=1e-6)
+    g = torch.randn_like(fast)
+    ga = torch.autograd.grad(fast, [z, *block.token_mlp.parameters()], g)
+    gb = torch.autograd.grad(literal, [z, *block.token_mlp.parameters()], g)
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(ga, gb))
+
+
 def test_pta_matches_literal_equation():
     """Equations 4-5 with a Python loop and the repeated query == the batched module and the
     one-step (streaming) form. Branch rule: MLP where the window [t - k_p, t - 1] holds no

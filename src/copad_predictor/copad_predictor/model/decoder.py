@@ -106,9 +106,21 @@ class MixerBlock(nn.Module):
         self.drop = nn.Dropout(dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = self.token_mlp(self.norm1(x).transpose(-1, -2)).transpose(-1, -2)
-        x = x + self.drop(y)
+        x = x + self.drop(self.mix_tokens(self.norm1(x)))
         return x + self.drop(self.channel_mlp(self.norm2(x)))
+
+    def mix_tokens(self, z: torch.Tensor) -> torch.Tensor:
+        """The token-mixing MLP (across P) of z (..., P, d), as two (P', P) @ (P, M*d) products
+        on a token-major copy of z (M = prod(...)): a linear over the transposed view would copy
+        the tokens twice per layer and multiply M*d tiny (P x P') blocks. Same weights, same
+        result as ``token_mlp(z.transpose(-1, -2)).transpose(-1, -2)``."""
+        shape = z.shape
+        p, d = shape[-2], shape[-1]
+        first, _, drop, second = self.token_mlp
+        zt = z.reshape(-1, p, d).transpose(0, 1).reshape(p, -1)                 # (P, M*d)
+        hid = drop(F.gelu(torch.addmm(first.bias[:, None], first.weight, zt)))  # (P', M*d)
+        y = torch.addmm(second.bias[:, None], second.weight, hid)               # (P, M*d)
+        return y.view(p, -1, d).transpose(0, 1).reshape(shape)
 
 
 class AnchorOrientedDecoder(nn.Module):

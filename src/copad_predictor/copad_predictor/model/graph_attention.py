@@ -27,8 +27,10 @@ from .layers import FeedForward, masked_softmax
 class GraphAttention(nn.Module):
     """One pre-norm graph attention layer + feed-forward, with residuals.
 
-    forward(x (G,Q,d), src (G,S,d_src) | None, mask (G,Q,k), edge (G,Q,k,d_e) | None,
-            index (G,Q,k) | None, src_kv (G,S,2,h,c) | None) -> (G,Q,d)
+    forward(x (G,Q,d), src (G,S,d_src) | None, mask (G,Q,k), edge (G,Q,k,d_e) | (Q,k,d_e) |
+            None, index (G,Q,k) | None, src_kv (G,S,2,h,c) | None) -> (G,Q,d); a 3-dim
+            ``edge`` is shared by all G groups (mode attention: the same (k, k') pair
+            embeddings for every agent), which costs Q products instead of G*Q.
     """
 
     def __init__(self, dim: int, num_heads: int, edge_dim: int, dropout: float, ffn_ratio: int,
@@ -73,16 +75,21 @@ class GraphAttention(nn.Module):
             gidx = index[:, None].expand(g, h, q_len, index.shape[-1])          # (G, h, Q, k)
             score = score.gather(-1, gidx)
         use_edge = edge is not None and self.edge_dim > 0
+        shared = use_edge and edge.dim() == 3          # (Q, k, d_e): the same edges in every group
         if use_edge:
             q_e = torch.einsum('gqhc,hce->gqhe', q, self.k_edge)                # (G, Q, h, d_e)
-            score = score + (q_e @ edge.transpose(-1, -2)).transpose(1, 2)      # (G, h, Q, k)
+            if shared:
+                score = score + torch.einsum('gqhe,qke->ghqk', q_e, edge)
+            else:
+                score = score + (q_e @ edge.transpose(-1, -2)).transpose(1, 2)  # (G, h, Q, k)
         attn = masked_softmax(score, mask[:, None])                             # (G, h, Q, k)
         attn = self.attn_drop(attn)
         dense = attn if index is None else \
             attn.new_zeros(g, h, q_len, s_len).scatter_(-1, gidx, attn)         # (G, h, Q, S)
         msg = (dense @ values).transpose(1, 2)                                  # (G, Q, h, c)
         if use_edge:
-            agg_e = attn.transpose(1, 2) @ edge                                 # (G, Q, h, d_e)
+            agg_e = torch.einsum('ghqk,qke->gqhe', attn, edge) if shared \
+                else attn.transpose(1, 2) @ edge                                # (G, Q, h, d_e)
             msg = msg + torch.einsum('gqhe,hce->gqhc', agg_e, self.v_edge)
         x = x + self.drop(self.out(msg.reshape(g, q_len, d)))
         return self.ffn(x)

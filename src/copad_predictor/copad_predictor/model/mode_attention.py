@@ -45,7 +45,7 @@ class ModeAttention(nn.Module):
         # Adjacency A: every mode of an agent sees every mode of the same agent (groups = agents).
         mask = m.new_ones(b * n, k, k, dtype=torch.bool)
         pair = torch.arange(k * k, device=m.device).view(k, k)
-        e = self.pair(pair).expand(b * n, k, k, -1)                              # (BN, K, K, e)
+        e = self.pair(pair)                                    # (K, K, e), shared by every agent
         x = m.reshape(b * n, k, d)
         for layer in self.layers:
             x = layer(x, x, mask, e)
