@@ -9,7 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from copad_testing import (assert_probabilities_sum_to_one, make_tracks, publish_frames,
+from copad_testing import (predictor_topics, wait_predictor_ready,
+                           assert_probabilities_sum_to_one, make_tracks, publish_frames,
                            start_predictor, straight_line_frames)
 from copad_testing.assertions import stamp_ns
 
@@ -20,20 +21,6 @@ STATUS = 'copad_predictor: prediction'
 #: Peak RSS a constant-velocity predictor may reach on any of these inputs (it idles at ~0.2 GB;
 #: the hostile inputs cost 1.2 to 3+ GB before the fixes).
 MAX_PEAK_RSS_KB = 900_000
-
-
-def subscribe(ros_client):
-    from copad_msgs.msg import PredictionArray, TrackArray
-    from diagnostic_msgs.msg import DiagnosticArray
-    return dict(preds=ros_client.collect('/v2x/predictions', PredictionArray),
-                diag=ros_client.collect('/diagnostics', DiagnosticArray),
-                pub=ros_client.publisher('/v2x/fused/tracks', TrackArray))
-
-
-def ready(ros_client, t):
-    ros_client.wait_for_subscribers(t['pub'], timeout=20)
-    ros_client.wait_for_publishers('/v2x/predictions', timeout=20)
-    time.sleep(0.3)
 
 
 def peak_rss_kb(pid: int) -> int:
@@ -100,9 +87,9 @@ def test_cuda_without_cuda_runs_the_model_on_the_cpu(ros_isolation, ros_client):
     import torch
     if torch.cuda.is_available():
         pytest.skip('this machine has CUDA')
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client)
     node = start_predictor(ros_isolation, {'device': 'cuda', 'diagnostics_period_s': 0.2})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     valid_after(t, straight_line_frames(6, [1, 2], source=3), [1, 2])
     assert t['preds'].messages[-1].model.startswith('copad:'), node.output()
     v = diag_values(t)
@@ -131,9 +118,9 @@ def set_param(ros_client, name, value):
 
 def test_predict_rate_over_the_network_refused_and_node_keeps_predicting(ros_isolation,
                                                                          ros_client):
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client)
     node = start_predictor(ros_isolation, {'checkpoint': 'none', 'diagnostics_period_s': 0.2})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     for bad in (1e-300, 1e-6, float('nan'), float('inf')):
         r = set_param(ros_client, 'predict_rate_hz', bad)
         assert not r.successful, bad
@@ -151,9 +138,9 @@ def test_predict_rate_over_the_network_refused_and_node_keeps_predicting(ros_iso
 
 # ------------------------------------------------------------------------ stamps
 def test_stamps_5e7_s_before_the_stream_cost_bounded_memory(ros_isolation, ros_client):
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client)
     node = start_predictor(ros_isolation, {'checkpoint': 'none', 'diagnostics_period_s': 0.2})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     ids = [1, 2]
     good = straight_line_frames(16, ids, source=3)
     publish_frames(t['pub'], good[:5])
@@ -174,9 +161,9 @@ def test_stamps_near_zero_then_the_stream_recovers_on_the_second_valid_frame(
     """The first valid frame after the bad ones is >max_future_stamp_s ahead, so it is held; the
     second confirms the jump: both are stored and the second is predicted (one more frame)."""
     from builtin_interfaces.msg import Time
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client)
     node = start_predictor(ros_isolation, {'checkpoint': 'none'})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     ids = [1, 2]
     good = straight_line_frames(20, ids, source=3)
     publish_frames(t['pub'], good[:5])
@@ -201,12 +188,12 @@ def test_stamps_near_zero_then_the_stream_recovers_on_the_second_valid_frame(
 @pytest.mark.parametrize('checkpoint', ['none', ''], ids=['cv', 'shipped'])
 def test_finite_but_huge_values_never_reach_an_output(ros_isolation, ros_client, checkpoint):
     from copad_msgs_py.convert import arrays_to_track_array, track_array_to_arrays
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client)
     params = {'diagnostics_period_s': 0.2}
     if checkpoint:
         params['checkpoint'] = checkpoint
     node = start_predictor(ros_isolation, params)
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     ids = [1, 2, 3]
     frames = straight_line_frames(24, ids, source=3)
     hostile = []
@@ -247,10 +234,10 @@ def test_hostile_maps_are_refused_before_allocation(ros_isolation, ros_client):
     from copad_msgs.msg import LaneMap, LaneSegment
     from geometry_msgs.msg import Point
     from copad_testing.ros import LATCHED_QOS
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client)
     map_pub = ros_client.publisher('/v2x/map', LaneMap, LATCHED_QOS)
     node = start_predictor(ros_isolation, {'checkpoint': 'none', 'diagnostics_period_s': 0.2})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     ros_client.wait_for_subscribers(map_pub, timeout=10)
     line = [Point(x=419000.0 + i, y=4730000.0) for i in range(20)]
     good = LaneMap(map_id='good', lanes=[LaneSegment(id='1', centerline=line)])
@@ -273,10 +260,10 @@ def test_hostile_maps_are_refused_before_allocation(ros_isolation, ros_client):
 
 
 def test_map_file_dev_zero_refused_at_once(ros_isolation, ros_client):
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client)
     node = start_predictor(ros_isolation, {'checkpoint': 'none', 'map_file': '/dev/zero',
                                            'diagnostics_period_s': 0.2})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     v = diag_values(t)
     assert int(v['bad_map']) == 1 and v['map_lanes'] == '0'
     assert 'map_file /dev/zero: refused: a character device, not a regular file' \
@@ -299,9 +286,9 @@ def test_malicious_checkpoint_does_not_run(ros_isolation, ros_client, tmp_path):
             f'torch.save({{"config": {{}}, "state_dict": {{}}, "x": P()}}, {str(evil)!r})\n')
     subprocess.run([sys.executable, '-c', code], check=True, timeout=120)
     assert evil.is_file() and not marker.exists()
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client)
     node = start_predictor(ros_isolation, {'checkpoint': str(evil), 'diagnostics_period_s': 0.2})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     valid_after(t, straight_line_frames(6, [1, 2], source=3), [1, 2])
     assert not marker.exists(), 'the checkpoint payload ran inside the predictor'
     v = diag_values(t)

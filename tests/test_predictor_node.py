@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from copad_testing.assertions import stamp_ns
-from copad_testing import (assert_every_agent_predicted, assert_probabilities_sum_to_one,
+from copad_testing import (predictor_topics, wait_predictor_ready,
+                           assert_every_agent_predicted, assert_probabilities_sum_to_one,
                            make_tracks, pid_exists, publish_frames, start_predictor,
                            straight_line_frames)
 
@@ -14,26 +15,10 @@ STEP = 100_000_000
 T0 = 1_626_155_000 * 10**9
 
 
-def subscribe(ros_client):
-    from copad_msgs.msg import PredictionArray, TrackArray
-    from diagnostic_msgs.msg import DiagnosticArray
-    from visualization_msgs.msg import MarkerArray
-    return dict(preds=ros_client.collect('/v2x/predictions', PredictionArray),
-                markers=ros_client.collect('/v2x/predictions/markers', MarkerArray),
-                diag=ros_client.collect('/diagnostics', DiagnosticArray),
-                pub=ros_client.publisher('/v2x/fused/tracks', TrackArray))
-
-
-def ready(ros_client, t):
-    ros_client.wait_for_subscribers(t['pub'], timeout=20)
-    ros_client.wait_for_publishers('/v2x/predictions', timeout=20)
-    time.sleep(0.3)
-
-
 def test_cv_fallback_predicts_every_agent_then_stops_on_sigterm(ros_isolation, ros_client):
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client, markers=True)
     node = start_predictor(ros_isolation, {'checkpoint': 'none', 'marker_rate_hz': 100.0})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     frames = straight_line_frames(6, [11, 12, 13], source=3)
     publish_frames(t['pub'], frames)
     t['preds'].wait_for(1, timeout=10, predicate=lambda m: len(m.agents) == 3)
@@ -56,13 +41,13 @@ def test_cv_fallback_predicts_every_agent_then_stops_on_sigterm(ros_isolation, r
 def test_bad_messages_on_every_input_do_not_stop_the_node(ros_isolation, ros_client):
     from copad_msgs.msg import LaneMap, TrafficLightArray
     from copad_msgs_py.diagnostics import values_of
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client, markers=True)
     from copad_testing.ros import LATCHED_QOS
     map_pub = ros_client.publisher('/v2x/map', LaneMap, LATCHED_QOS)
     light_pub = ros_client.publisher('/v2x/traffic_lights', TrafficLightArray)
     node = start_predictor(ros_isolation, {'checkpoint': 'none', 'diagnostics_period_s': 0.2,
                                            'max_agents': 512})
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     ros_client.wait_for_subscribers(map_pub, timeout=10)
     ros_client.wait_for_subscribers(light_pub, timeout=10)
     good = straight_line_frames(20, [1, 2], source=3)
@@ -92,12 +77,12 @@ def test_bad_messages_on_every_input_do_not_stop_the_node(ros_isolation, ros_cli
 
 
 def test_parameters_change_behaviour(ros_isolation, ros_client, tmp_path):
-    t = subscribe(ros_client)
+    t = predictor_topics(ros_client, markers=True)
     params = tmp_path / 'predictor.yaml'
     params.write_text('copad_predictor:\n  ros__parameters:\n    publish_markers: false\n'
                       '    checkpoint: none\n')
     node = start_predictor(ros_isolation, {'min_history_steps': 8}, params_file=params)
-    ready(ros_client, t)
+    wait_predictor_ready(ros_client, t)
     frames = straight_line_frames(12, [5], source=3)
     publish_frames(t['pub'], frames)
     got = t['preds'].wait_for(1, timeout=10, predicate=lambda m: len(m.agents) == 1)

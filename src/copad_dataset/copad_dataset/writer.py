@@ -124,30 +124,25 @@ def atomic_copy(src: str | PathLike, dst: str | PathLike) -> None:
     """Copy the file ``src`` to ``dst`` byte for byte, atomically (creating parent folders;
     the kernel copies, ``shutil.copyfile``)."""
     import shutil
+    _replace_atomically(dst, lambda tmp: shutil.copyfile(src, tmp))
+
+
+def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file + ``os.replace``)."""
+    _replace_atomically(path, lambda tmp: Path(tmp).write_bytes(data))
+
+
+def _replace_atomically(dst: str | PathLike, fill) -> None:
+    """``fill(tmp)`` writes a temporary file beside ``dst``, which then replaces ``dst`` in one
+    step (readers see the old file or the new one, never a part); the temporary file is removed
+    if anything fails."""
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f'.{dst.name}.', suffix='.tmp', dir=dst.parent)
     os.close(fd)
     try:
-        shutil.copyfile(src, tmp)
+        fill(tmp)
         os.replace(tmp, dst)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file + ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
-    try:
-        with os.fdopen(fd, 'wb') as f:
-            f.write(data)
-        os.replace(tmp, path)
     except BaseException:
         try:
             os.unlink(tmp)

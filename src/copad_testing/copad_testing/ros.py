@@ -122,34 +122,32 @@ class RosTestNode:
     def publisher(self, topic: str, msg_type, qos: QoSProfile = RELIABLE_QOS):
         return self.node.create_publisher(msg_type, topic, qos)
 
+    @staticmethod
+    def _wait_until(count_now, count: int, timeout: float, what: str) -> None:
+        """Poll ``count_now()`` until it reaches ``count``; CollectTimeout naming ``what``."""
+        deadline = time.monotonic() + timeout
+        while count_now() < count:
+            if time.monotonic() > deadline:
+                raise CollectTimeout(f'{what} after {timeout:.1f} s (wanted {count}, have '
+                                     f'{count_now()})')
+            time.sleep(0.02)
+
     def wait_for_subscribers(self, publisher, count: int = 1, timeout: float = 10.0) -> None:
         """Block until ``publisher`` has ``count`` matched subscriptions (discovery done)."""
-        deadline = time.monotonic() + timeout
-        while publisher.get_subscription_count() < count:
-            if time.monotonic() > deadline:
-                raise CollectTimeout(f'no subscriber on {publisher.topic_name} after {timeout:.1f} s '
-                                     f'(wanted {count}, have {publisher.get_subscription_count()})')
-            time.sleep(0.02)
+        self._wait_until(publisher.get_subscription_count, count, timeout,
+                         f'no subscriber on {publisher.topic_name}')
 
     def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 10.0) -> None:
         """Block until ``topic`` has ``count`` publishers in the graph (the node under test is up)."""
-        deadline = time.monotonic() + timeout
-        while self.node.count_publishers(topic) < count:
-            if time.monotonic() > deadline:
-                raise CollectTimeout(f'no publisher on {topic} after {timeout:.1f} s (wanted '
-                                     f'{count}, have {self.node.count_publishers(topic)})')
-            time.sleep(0.02)
+        self._wait_until(lambda: self.node.count_publishers(topic), count, timeout,
+                         f'no publisher on {topic}')
 
     def wait_for_subscriptions(self, topic: str, count: int = 1, timeout: float = 10.0) -> None:
         """Block until ``topic`` has ``count`` subscriptions in the graph (e.g. the predictor
         subscribed to the fusion node's output, so no fused frame is published before it
         listens)."""
-        deadline = time.monotonic() + timeout
-        while self.node.count_subscribers(topic) < count:
-            if time.monotonic() > deadline:
-                raise CollectTimeout(f'no subscriber on {topic} after {timeout:.1f} s (wanted '
-                                     f'{count}, have {self.node.count_subscribers(topic)})')
-            time.sleep(0.02)
+        self._wait_until(lambda: self.node.count_subscribers(topic), count, timeout,
+                         f'no subscriber on {topic}')
         time.sleep(0.2)          # graph discovery leads the publisher-side match a little
 
     def close(self) -> None:
@@ -167,3 +165,26 @@ class RosTestNode:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def predictor_topics(ros_client, markers: bool = False) -> dict:
+    """What a test of copad-predictor-node listens to and feeds: collectors of
+    ``/v2x/predictions`` ('preds'), ``/diagnostics`` ('diag') and, with ``markers``, the RViz
+    markers ('markers'), and a publisher on ``/v2x/fused/tracks`` ('pub')."""
+    from copad_msgs.msg import PredictionArray, TrackArray
+    from diagnostic_msgs.msg import DiagnosticArray
+    out = dict(preds=ros_client.collect('/v2x/predictions', PredictionArray),
+               diag=ros_client.collect('/diagnostics', DiagnosticArray),
+               pub=ros_client.publisher('/v2x/fused/tracks', TrackArray))
+    if markers:
+        from visualization_msgs.msg import MarkerArray
+        out['markers'] = ros_client.collect('/v2x/predictions/markers', MarkerArray)
+    return out
+
+
+def wait_predictor_ready(ros_client, topics: dict, timeout: float = 20.0) -> None:
+    """Block until the predictor started after :func:`predictor_topics` has subscribed to the
+    fused tracks and advertised its predictions."""
+    ros_client.wait_for_subscribers(topics['pub'], timeout=timeout)
+    ros_client.wait_for_publishers('/v2x/predictions', timeout=timeout)
+    time.sleep(0.3)
