@@ -150,6 +150,21 @@ def test_export_tool_round_trip(tiny, tmp_path):
                         str(tmp_path / 'out.pt')], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and 'Traceback' not in r.stderr and str(evil) in r.stderr
     assert not (tmp_path / 'pwned').exists() and not (tmp_path / 'out.pt').exists()
+    # A same-weights variant (--set smooth_basis=0) loads with the new value and the same
+    # weights; a setting that needs other weights is refused and leaves no file behind.
+    var = tmp_path / 'nosmooth.pt'
+    r = subprocess.run([sys.executable, str(REPO / 'tools' / 'export_checkpoint.py'), str(src),
+                        str(var), '--set', 'smooth_basis=0'], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    _, cfg3, meta3 = load_model(var)
+    assert cfg3 == cfg.replace(smooth_basis=0) and meta3['variant'] == 'smooth_basis=0'
+    assert all(torch.equal(meta3['state_dict'][k], meta['state_dict'][k]) for k in meta['state_dict'])
+    r = subprocess.run([sys.executable, str(REPO / 'tools' / 'export_checkpoint.py'), str(src),
+                        str(tmp_path / 'wider.pt'), '--set', f'hidden_dim={2 * cfg.hidden_dim}'],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and 'Traceback' not in r.stderr
+    assert not (tmp_path / 'wider.pt').exists()
 
 
 def test_export_api_in_process(tiny, tmp_path):
