@@ -584,8 +584,14 @@ class NodeBench:
         for name in ('fusion', 'predictor'):
             rss = np.array([s[name] for s in samples])
             slope = float(np.polyfit(t_min, rss, 1)[0]) if len(rss) >= 2 else math.nan
+            # Also the second half alone: allocator caches warming up over new tensor shapes
+            # rise in steps early; a leak keeps rising. The verdict stays on the whole run.
+            late = t_min >= t_min[-1] / 2 if len(t_min) else t_min
+            slope2 = float(np.polyfit(t_min[late], rss[late], 1)[0]) if late.sum() >= 2 \
+                else math.nan
             out[name] = {'rss_first_mb': float(rss[0]), 'rss_last_mb': float(rss[-1]),
                          'rss_max_mb': float(rss.max()), 'slope_mb_per_min': slope,
+                         'slope_second_half_mb_per_min': slope2,
                          'growth_ok': bool(slope < TARGET_SLOPE_MB_MIN)}
         with self.probe.lock:
             out['latency'] = _pcts(list(self.probe.latency))
@@ -834,8 +840,9 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
                         f'{_f(s["rss_first_mb"])} / {_f(s["rss_last_mb"])} / '
                         f'{_f(s["rss_max_mb"])} MB',
                         f'sampled every {soak["sample_period_s"]:g} s'))
-            out.append((f'soak {soak["minutes"]:g} min: {name} RSS slope',
-                        f'{_f(s["slope_mb_per_min"], ".2f")} MB/min',
+            out.append((f'soak {soak["minutes"]:g} min: {name} RSS slope (whole run; second half)',
+                        f'{_f(s["slope_mb_per_min"], ".2f")} MB/min; '
+                        f'{_f(s.get("slope_second_half_mb_per_min", math.nan), ".2f")} MB/min',
                         f'target no growth (< {TARGET_SLOPE_MB_MIN:g} MB/min): '
                         + ('PASS' if s['growth_ok'] else 'FAIL')
                         + (' (short soak: indicative)' if soak['minutes'] < 5 else '')))
