@@ -31,8 +31,9 @@ import torch
 from .baseline import constant_velocity
 from .config import CoPADConfig
 from .data.batch import Batch, collate
-from .metrics import (CLASSES, MISS_THRESHOLD, STATIONARY_THRESHOLD, AgentRecords,
-                      MetricAccumulator, class_of_type, evaluation_masks)
+from .metrics import (CLASSES, LANE_CHECK_EVERY, MISS_THRESHOLD, OFF_LANE_M,
+                      STATIONARY_THRESHOLD, AgentRecords, MetricAccumulator, class_of_type,
+                      evaluation_masks)
 from .predict import outputs_to_scene
 from .vocab import AGENT_TYPES
 
@@ -74,6 +75,10 @@ DEFINITIONS = {
     'brier': 'Brier score of the best mode: sum_k (p_k - [k = best])^2, mean over agents (uniform '
              'probabilities at K = 6: 0.833); reliability: over all (agent, mode) pairs, '
              'probability bin vs frequency of being the best mode; ECE over 10 bins.',
+    'lane_following': f'share of the future points (every {LANE_CHECK_EVERY}th step) farther '
+                      f'than {OFF_LANE_M} m from every lane centreline of the map the model sees '
+                      '(its lane vectors, within map_radius, at most max_lane_vectors), for the '
+                      'top-probability mode, all K modes, and the true future.',
     'classes': 'vehicles = VEHICLE, pedestrians = PEDESTRIAN, cyclists = BICYCLE, other = '
                'UNKNOWN / UNKNOWN_UNMOVABLE (the dataset\'s type strings).',
 }
@@ -170,6 +175,8 @@ class Evaluator:
             probs = res['probs'].float().cpu().numpy()
         tgt = batch.target.numpy()
         tv = batch.target_valid.numpy()
+        lane_mid, lane_vec = batch.lane_pos.numpy(), batch.lane_vec.numpy()
+        lane_ok = batch.lane_mask.numpy()
         types = batch.agent_type.numpy()
         for b in range(batch.num_scenes):
             am = batch.agent_mask[b].numpy()
@@ -201,12 +208,15 @@ class Evaluator:
                 traj, cv_probs, _ = constant_velocity(hp, hv, self.cfg.future_steps,
                                                       self.cfg.num_modes)
                 preds['constant_velocity'] = (traj, cv_probs)
+            mid, vec = lane_mid[b][lane_ok[b]], lane_vec[b][lane_ok[b]]
+            lanes = (mid - 0.5 * vec, mid + 0.5 * vec)           # centreline segments
             for name, (p, pr) in preds.items():
                 for g in GROUPS:
                     m = masks[g]
                     if m.any():
                         self.acc[name][g].update(p[m], tgt[b][m], tv[b][m])
-                        self.rec[name][g].update(p[m], tgt[b][m], tv[b][m], pr[m], classes[m])
+                        self.rec[name][g].update(p[m], tgt[b][m], tv[b][m], pr[m], classes[m],
+                                                 lanes)
         self.num_scenes += batch.num_scenes
         return loc, probs
 
@@ -330,7 +340,8 @@ def markdown_table(result: dict, title: str = '') -> str:
                   'of where they stand) and calibration (see "definitions" in the JSON):', '',
                   '| Method | Agents | class | jerk best mode [m/s^3] | jerk truth | ratio | '
                   'stationary n | median best-mode FD [m] | median top-prob FD [m] | '
-                  'Brier (best mode) | ECE |', '|---|---|---|---|---|---|---|---|---|---|---|']
+                  'Brier (best mode) | ECE | off lane: top mode / all modes / truth |',
+                  '|---|---|---|---|---|---|---|---|---|---|---|---|']
         for m in methods:
             for g, label in (('target', 'TARGET_AGENT'), ('all', 'all agents')):
                 rows = [('all classes', result[m]['details'][g])]
@@ -344,7 +355,10 @@ def markdown_table(result: dict, title: str = '') -> str:
                         f"{_fmt(r['jerk_ratio'], 2)} | {r['stationary_count']} | "
                         f"{_fmt(r['stationary_median_best_fd'], 2)} | "
                         f"{_fmt(r['stationary_median_top_fd'], 2)} | "
-                        f"{_fmt(r['brier_best_mode'])} | {_fmt(rel.get('ece'))} |")
+                        f"{_fmt(r['brier_best_mode'])} | {_fmt(rel.get('ece'))} | "
+                        f"{_fmt(r.get('offlane_top_mode'), 2)} / "
+                        f"{_fmt(r.get('offlane_all_modes'), 2)} / "
+                        f"{_fmt(r.get('offlane_true'), 2)} |")
     return '\n'.join(lines).lstrip() + '\n'
 
 

@@ -21,6 +21,10 @@ Beyond displacement (:class:`AgentRecords`, per agent, so medians and per-class 
   right; 5/6 for uniform probabilities at K = 6), and a reliability table over all (agent, mode)
   pairs: predicted probability vs how often that mode is the best one; ECE = the count-weighted
   mean |frequency - mean probability| over 10 equal-width bins.
+- **lane following**: share of the future points (every ``LANE_CHECK_EVERY``-th step) farther
+  than ``OFF_LANE_M`` = 2 m from every lane centreline of the scene's map (the lane vectors the
+  model sees), for the top-probability mode, for all K modes, and for the true future (the
+  reference: true paths also leave the centrelines, across open junction areas and kerbs).
 """
 from __future__ import annotations
 
@@ -34,6 +38,10 @@ STATIONARY_THRESHOLD = 0.5
 #: Per-class rows: dataset ``type`` strings (copad_dataset.scene.OBJECT_TYPES) -> class name.
 CLASS_OF_TYPE = {'VEHICLE': 'vehicles', 'PEDESTRIAN': 'pedestrians', 'BICYCLE': 'cyclists'}
 CLASSES = ('vehicles', 'pedestrians', 'cyclists', 'other')
+#: [m] a future point farther than this from every lane centreline is "off lane".
+OFF_LANE_M = 2.0
+#: Lane following is checked at every this-many future steps (steps 10, 20, ... of 50).
+LANE_CHECK_EVERY = 10
 
 
 def per_agent_errors(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None):
@@ -172,14 +180,42 @@ def reliability(probs, best, bins: int = 10) -> dict:
             'frequency_best': [None if np.isnan(x) else float(x) for x in freq], 'ece': ece}
 
 
+def lane_distance(points, seg_start, seg_end) -> np.ndarray:
+    """Distance [m] of each point (..., 2) to the nearest of the segments (L, 2) -> (L, 2)
+    (point-to-segment, not to the midpoints); inf where there is no segment."""
+    pts = np.asarray(points, np.float64)
+    a, b = np.asarray(seg_start, np.float64), np.asarray(seg_end, np.float64)
+    if not len(a):
+        return np.full(pts.shape[:-1], np.inf)
+    flat = pts.reshape(-1, 1, 2)
+    ab = b - a                                                                 # (L, 2)
+    t = np.clip(((flat - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    d = np.linalg.norm(flat - (a + t[..., None] * ab), axis=-1).min(axis=1)     # (P,)
+    return d.reshape(pts.shape[:-1])
+
+
+def off_lane_share(traj, lanes, valid=None) -> np.ndarray:
+    """traj (..., T, 2), lanes (start (L, 2), end (L, 2)): share of the checked steps (every
+    ``LANE_CHECK_EVERY``-th, among the valid ones) farther than ``OFF_LANE_M`` from every lane
+    centreline -> (...); NaN without a checked step."""
+    steps = np.arange(LANE_CHECK_EVERY - 1, traj.shape[-2], LANE_CHECK_EVERY)
+    far = lane_distance(traj[..., steps, :], *lanes) > OFF_LANE_M              # (..., S)
+    ok = np.ones(far.shape, bool) if valid is None else \
+        np.broadcast_to(np.asarray(valid, bool)[..., steps], far.shape)
+    n = ok.sum(-1)
+    return np.where(n > 0, (far & ok).sum(-1) / np.maximum(n, 1), np.nan)
+
+
 #: Per-agent fields kept by :class:`AgentRecords`.
 RECORD_FIELDS = ('ade', 'fde', 'best', 'top', 'jerk_best', 'jerk_true', 'stationary',
-                 'stat_best_fd', 'stat_top_fd', 'brier', 'cls')
+                 'stat_best_fd', 'stat_top_fd', 'brier', 'offlane_top', 'offlane_modes',
+                 'offlane_true', 'cls')
 
 
-def agent_records(pred, gt, valid=None, probs=None, classes=None) -> dict:
+def agent_records(pred, gt, valid=None, probs=None, classes=None, lanes=None) -> dict:
     """Per-agent values of M agents (see the module doc): pred (M,K,T,2), gt (M,T,2), valid (M,T),
-    probs (M,K) or None, classes (M,) class names or None ('other')."""
+    probs (M,K) or None, classes (M,) class names or None ('other'), lanes (start (L,2), end
+    (L,2)) centreline segments in the frame of pred / gt, or None (no lane-following values)."""
     pred, gt = np.asarray(pred, np.float64), np.asarray(gt, np.float64)
     m, k, t, _ = pred.shape
     valid = np.ones((m, t), bool) if valid is None else np.asarray(valid, bool)
@@ -193,7 +229,14 @@ def agent_records(pred, gt, valid=None, probs=None, classes=None) -> dict:
     nan = np.full(m, np.nan)
     cls = (np.full(m, 'other', dtype='<U16') if classes is None
            else np.asarray([str(c) for c in classes], dtype='<U16').reshape(m))
+    if lanes is not None and m:
+        off_top = off_lane_share(pred[ar, top], lanes)
+        off_modes = off_lane_share(pred, lanes).mean(axis=1)
+        off_true = off_lane_share(gt, lanes, valid)
+    else:
+        off_top = off_modes = off_true = nan
     return {'ade': ade, 'fde': fde, 'best': best.astype(int), 'top': top.astype(int),
+            'offlane_top': off_top, 'offlane_modes': off_modes, 'offlane_true': off_true,
             'jerk_best': mean_abs_jerk(pred[ar, best]) if m else nan,
             'jerk_true': mean_abs_jerk(gt, valid) if m else nan,
             'stationary': still,
@@ -223,9 +266,9 @@ class AgentRecords:
         self.miss_threshold = miss_threshold
         self._parts: list[dict] = []
 
-    def update(self, pred, gt, valid=None, probs=None, classes=None) -> None:
+    def update(self, pred, gt, valid=None, probs=None, classes=None, lanes=None) -> None:
         if len(pred):
-            self._parts.append(agent_records(pred, gt, valid, probs, classes))
+            self._parts.append(agent_records(pred, gt, valid, probs, classes, lanes))
 
     def records(self) -> dict:
         if not self._parts:
@@ -265,6 +308,9 @@ class AgentRecords:
             'stationary_median_best_fd': _nanmedian(r['stat_best_fd'][st]),
             'stationary_median_top_fd': _nanmedian(r['stat_top_fd'][st]),
             'brier_best_mode': _nanmean(r['brier'][sel]),
+            'offlane_top_mode': _nanmean(r['offlane_top'][sel]),
+            'offlane_all_modes': _nanmean(r['offlane_modes'][sel]),
+            'offlane_true': _nanmean(r['offlane_true'][sel]),
             'reliability': (reliability(probs, r['best'][sel].astype(int), bins) if has_p
                             else None),
         }

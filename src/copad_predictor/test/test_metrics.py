@@ -183,3 +183,30 @@ def test_class_of_type():
     from copad_predictor.metrics import class_of_type
     assert [class_of_type(t) for t in ('VEHICLE', 'pedestrian', 'BICYCLE', 'UNKNOWN', 'x')] == [
         'vehicles', 'pedestrians', 'cyclists', 'other', 'other']
+
+
+def test_lane_distance_is_point_to_segment():
+    from copad_predictor.metrics import lane_distance
+    a, b = np.array([[0.0, 0.0], [0.0, 10.0]]), np.array([[10.0, 0.0], [0.0, 20.0]])
+    pts = np.array([[5.0, 3.0],      # above the first segment's middle: 3 m
+                    [-4.0, 0.0],     # before its start: 4 m to the end point
+                    [1.0, 15.0]])    # beside the second: 1 m
+    assert np.allclose(lane_distance(pts, a, b), [3.0, 4.0, 1.0])
+    assert np.isinf(lane_distance(pts, np.zeros((0, 2)), np.zeros((0, 2)))).all()
+
+
+def test_off_lane_share_by_hand():
+    from copad_predictor.metrics import LANE_CHECK_EVERY, OFF_LANE_M, agent_records, off_lane_share
+    lanes = (np.array([[0.0, 0.0]]), np.array([[100.0, 0.0]]))            # the x axis
+    t = np.arange(1, 51) * 1.0
+    on = np.stack((t, np.zeros(50)), -1)                                   # along the lane
+    drift = np.stack((t, 0.1 * t), -1)                                     # y = 0.1 x: 1..5 m
+    checked_y = 0.1 * t[LANE_CHECK_EVERY - 1::LANE_CHECK_EVERY]            # 1, 2, 3, 4, 5
+    assert off_lane_share(on, lanes) == 0.0
+    assert off_lane_share(drift, lanes) == pytest.approx((checked_y > OFF_LANE_M).mean())
+    # agent records: top mode on the lane, the other drifting; truth on the lane
+    pred = np.stack((on, drift))[None]                                     # (1, 2, 50, 2)
+    rec = agent_records(pred, on[None], probs=np.array([[0.7, 0.3]]), lanes=lanes)
+    assert rec['offlane_top'][0] == 0.0 and rec['offlane_true'][0] == 0.0
+    assert rec['offlane_modes'][0] == pytest.approx(0.5 * (checked_y > OFF_LANE_M).mean())
+    assert np.isnan(agent_records(pred, on[None])['offlane_top'][0])       # no lanes given
