@@ -416,6 +416,88 @@ def bench_streaming(model: 'str | CoPADConfig' = '', agents=(64,), threads: int 
     return out
 
 
+def bench_stages(model: 'str | CoPADConfig' = '', agents=(64,), threads: int = 1,
+                 frames: int = 30, warmup: int = 5) -> dict:
+    """Where a streaming frame's time goes: the live path (:func:`time_model_work`'s stream)
+    with the streaming encoder's stages timed (wall clock, p50 per frame): ``update`` (new step:
+    ``encode_steps``, causal headings, lanes, PTA step, cache writes) and ``predict`` (relative-
+    pose ``pooling``, scene ``interaction``, ``decode`` = mode expansion + mode attention +
+    anchor-oriented decoder), the rest of ``LivePredictor.predict`` being snapshot and output
+    conversion. Stages are timed by wrapping the methods, so nested stages sum to their parent
+    up to the wrapper's cost (~µs)."""
+    from .live import LivePredictor
+    old = torch.get_num_threads()
+    out = {'threads': threads, 'results': []}
+    with tempfile.TemporaryDirectory() as d:
+        try:
+            fc = make_forecaster(model, threads, True, d)
+            if fc.stream is None:
+                raise RuntimeError(f'{fc.name} does not stream ({fc.problem})')
+            st, m = fc.stream, fc.model
+            times: dict[str, list] = {}
+
+            def wrap(obj, attr, label):
+                fn = getattr(obj, attr)
+
+                def timed(*a, **k):
+                    t = time.perf_counter()
+                    r = fn(*a, **k)
+                    times.setdefault(label, []).append(time.perf_counter() - t)
+                    return r
+                object.__setattr__(obj, attr, timed)      # instance attribute, modules too
+            wrap(st, 'update', 'update')
+            wrap(st.enc, 'encode_steps', 'update.encode_steps')
+            wrap(st.enc, 'headings', 'update.headings')
+            wrap(st, 'predict', 'predict')
+            wrap(st.enc, 'pooled', 'predict.pooling')
+            wrap(m.global_interaction, 'forward', 'predict.interaction')
+            wrap(m, 'decode', 'predict.decode')
+            if m.mode_attention is not None:
+                wrap(m.mode_attention, 'forward', 'predict.decode.mode_attention')
+            wrap(m.decoder, 'forward', 'predict.decode.decoder')
+            for n in agents:
+                stream, hd_map, lights = live_stream(n, 49 + warmup + frames)
+                live = LivePredictor(fc, max_agents=max(256, n))
+                total = []
+                for k, frame in enumerate(stream):
+                    live.add_frame(frame)
+                    if k < 49:
+                        continue
+                    if k == 49 + warmup:
+                        times.clear()
+                    t = time.perf_counter()
+                    _, reason = live.predict(hd_map, lights)
+                    if reason:
+                        raise RuntimeError(f'fallback: {reason}')
+                    if k >= 49 + warmup:
+                        total.append(time.perf_counter() - t)
+                res = {'agents': n, 'frames': len(total), 'live_predict': _stats_ms(total),
+                       'stages_p50_ms': {k: float(np.median(v) * 1e3) * len(v) / len(total)
+                                         for k, v in sorted(times.items())}}
+                out['results'].append(res)
+            out['model'] = fc.name
+        finally:
+            torch.set_num_threads(old)
+    out['load_average_end'] = os.getloadavg()
+    return out
+
+
+def stages_markdown(res: dict) -> str:
+    """One column per agent count, one row per stage (p50 ms per frame)."""
+    cols = res['results']
+    names = sorted({k for r in cols for k in r['stages_p50_ms']})
+    lines = ['| stage (p50 ms per frame) | ' + ' | '.join(f"{r['agents']} agents" for r in cols)
+             + ' |', '|---|' + '---|' * len(cols),
+             '| LivePredictor.predict (whole) | ' + ' | '.join(
+                 f"{r['live_predict']['p50_ms']:.1f}" for r in cols) + ' |']
+    for k in names:
+        depth = k.count('.')
+        label = ('&nbsp;' * 4 * depth) + k.split('.')[-1]
+        lines.append(f'| {label} | ' + ' | '.join(
+            f"{r['stages_p50_ms'].get(k, float('nan')):.1f}" for r in cols) + ' |')
+    return '\n'.join(lines)
+
+
 # ============================================================================ threads
 def _thread_worker(conn, model, threads, agents, seed, streaming):
     """Child of :func:`bench_threads`: build the forecaster, fill the history, then run blocks
@@ -677,7 +759,7 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog='See docs/benchmarking.md.')
     ap.add_argument('what', nargs='*', default=['live', 'forward', 'preprocess', 'train'],
-                    choices=['live', 'forward', 'threads', 'preprocess', 'train'],
+                    choices=['live', 'stages', 'forward', 'threads', 'preprocess', 'train'],
                     help='benchmarks to run (default: live forward preprocess train)')
     ap.add_argument('--checkpoint', default='',
                     help="live/threads: checkpoint ('' = the shipped one)")
@@ -707,6 +789,9 @@ def main(argv=None) -> int:
     if 'forward' in args.what:
         res['forward'] = bench_forward(cfg, tuple(args.agents or (8, 32, 64, 128)), args.lanes,
                                        args.threads, args.repeats)
+    if 'stages' in args.what:
+        res['stages'] = bench_stages(model, tuple(args.agents or (16, 64, 128)), args.threads,
+                                     frames=args.repeats)
     if 'threads' in args.what:
         res['threads'] = bench_threads(model, (args.agents or [64])[0], args.block, args.rounds,
                                        contention=(False,) if args.no_contention
@@ -723,6 +808,8 @@ def main(argv=None) -> int:
     print(json.dumps({k: v for k, v in res.items() if k != 'config'}, indent=2))
     if 'threads' in res:
         print(threads_markdown(res['threads']))
+    if 'stages' in res:
+        print(stages_markdown(res['stages']))
     return 0
 
 

@@ -72,3 +72,16 @@ def test_bench_threads_tiny():
         assert (c['cpu_p50_ms'] is None) == (c['omp_wait_policy'] != 'PASSIVE')
     assert r['load_average_start'] and r['load_average_end']
     assert '| 1 busy-loop hog | 2 | PASSIVE |' in bench.threads_markdown(r)
+
+
+def test_bench_stages_split_the_streaming_frame():
+    r = bench.bench_stages(tiny_config(), agents=(4,), threads=1, frames=3, warmup=1)
+    res = r['results'][0]
+    st = res['stages_p50_ms']
+    assert {'update', 'update.encode_steps', 'predict', 'predict.pooling', 'predict.interaction',
+            'predict.decode', 'predict.decode.decoder'} <= set(st)
+    assert res['frames'] == 3 and all(v >= 0 for v in st.values())
+    # nested stages fit inside their parents, and the parents inside the whole call
+    assert st['predict.decode.decoder'] <= st['predict.decode'] <= st['predict']
+    assert st['update'] + st['predict'] <= res['live_predict']['p50_ms'] * 1.5
+    assert 'decoder' in bench.stages_markdown(r)
