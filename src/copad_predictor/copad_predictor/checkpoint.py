@@ -291,8 +291,15 @@ def load_model(path: str | Path, map_location='cpu',
                expected_config: CoPADConfig | None = None) -> tuple[CoPAD, CoPADConfig, dict]:
     """(model in eval mode on ``map_location``, its config, the raw checkpoint)."""
     ckpt, cfg = load_checkpoint(path, map_location, expected_config)
-    model = CoPAD(cfg)
-    state = ckpt['state_dict']
+    model = fit_weights(CoPAD(cfg), ckpt['state_dict'], path)
+    model.to(map_location if isinstance(map_location, (str, torch.device)) else 'cpu')
+    return model.eval(), cfg, ckpt
+
+
+def fit_weights(model: CoPAD, state: dict, path: str | Path) -> CoPAD:
+    """Load ``state`` (a checkpoint's state_dict, read from ``path``) into ``model``: every
+    weight finite (CheckpointError) and every name and shape of the network present
+    (ConfigMismatchError naming the modules or the mismatch). Returns ``model``."""
     for k, v in state.items():
         if v.is_floating_point() and not torch.isfinite(v).all():
             raise CheckpointError(f'{path}: weight {k} holds non-finite values')
@@ -306,6 +313,5 @@ def load_model(path: str | Path, map_location='cpu',
         raise ConfigMismatchError(
             f'{path}: weights do not fit the network of its config (modules: {", ".join(names)}; '
             f'missing {result.missing_keys[:5]}, unexpected {result.unexpected_keys[:5]})', names)
-    model.to(map_location if isinstance(map_location, (str, torch.device)) else 'cpu')
-    return model.eval(), cfg, ckpt
+    return model
 

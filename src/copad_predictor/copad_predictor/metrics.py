@@ -181,8 +181,9 @@ def reliability(probs, best, bins: int = 10) -> dict:
 
 
 def lane_distance(points, seg_start, seg_end) -> np.ndarray:
-    """Distance [m] of each point (..., 2) to the nearest of the segments (L, 2) -> (L, 2)
-    (point-to-segment, not to the midpoints); inf where there is no segment."""
+    """Distance [m] of each point (..., 2) to the nearest of the segments from ``seg_start``
+    (L, 2) to ``seg_end`` (L, 2) -> (...) (point-to-segment, not to the midpoints); inf where
+    there is no segment."""
     pts = np.asarray(points, np.float64)
     a, b = np.asarray(seg_start, np.float64), np.asarray(seg_end, np.float64)
     if not len(a):

@@ -30,7 +30,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, Sampler
 from torch.utils.data.distributed import DistributedSampler
 
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import fit_weights, load_checkpoint, save_checkpoint
 from .config import ConfigMismatchError, CoPADConfig
 from .data.batch import collate
 from .evaluate import evaluate_model
@@ -166,11 +166,11 @@ def train(args) -> dict:
     model = CoPAD(cfg).to(device)
     if init_sd is not None:
         try:
-            model.load_state_dict({k: v.float() for k, v in init_sd.items()})
-        except RuntimeError as exc:
+            fit_weights(model, init_sd, args.init_from)
+        except ConfigMismatchError as exc:
             raise ConfigMismatchError(
-                f'--init-from {args.init_from}: its weights do not fit this run\'s architecture '
-                f'(configs differ in: {", ".join(differs) or "nothing"}): {exc}', differs) from None
+                f'--init-from: {exc} (this run\'s config differs in: '
+                f'{", ".join(differs) or "nothing"})', differs) from None
         if is_main:
             print(f'initialised from {args.init_from} (config differences: '
                   f'{", ".join(differs) or "none"})', file=sys.stderr)

@@ -296,22 +296,17 @@ def generate(out: str | os.PathLike, cfg: GenerateConfig, n_train: int, n_val: i
 def _refuse_existing_ids(out: Path, first: int, count: int) -> None:
     """Raise FileExistsError if a scene id in [first, first + count) has files under ``out``
     (in either split), so adding a seed never overwrites scenes of another."""
-    from copad_dataset.layout import view_csv
+    from copad_dataset.layout import list_scenes, view_csv, view_dir
 
     for split in SPLITS:
-        folder = view_csv(out, 'vehicle', split, str(first)).parent
-        if not folder.is_dir():
+        if not view_dir(out, 'vehicle', split).is_dir():
             continue
-        for f in folder.glob('*.csv'):
-            if f.stem.isdigit() and first <= int(f.stem) < first + count:
-                raise FileExistsError(
-                    f'{f}: scene id {f.stem} exists already; choose --first-scene-id past '
-                    f'the ids of {folder} (e.g. {_next_free_id(folder)})')
-
-
-def _next_free_id(folder: Path) -> int:
-    ids = [int(f.stem) for f in folder.glob('*.csv') if f.stem.isdigit()]
-    return max(ids) + 1 if ids else FIRST_SCENE_ID
+        ids = [int(i) for i in list_scenes(out, split) if i.isdigit()]
+        clash = [i for i in ids if first <= i < first + count]
+        if clash:
+            raise FileExistsError(
+                f'{view_csv(out, "vehicle", split, str(clash[0]))}: scene id {clash[0]} exists '
+                f'already; choose --first-scene-id past the ids of {split} (e.g. {max(ids) + 1})')
 
 
 def with_ranges(cfg: GenerateConfig, av_range: float, rsu_range: float) -> GenerateConfig:
