@@ -422,10 +422,10 @@ def bench_stages(model: 'str | CoPADConfig' = '', agents=(64,), threads: int = 1
     with the streaming encoder's stages timed (wall clock, p50 per frame): ``update`` (new step:
     ``encode_steps``, causal headings, lanes, PTA step, cache writes) and ``predict`` (relative-
     pose ``pooling``, scene ``interaction``, ``decode`` = mode expansion + mode attention +
-    anchor-oriented decoder), the rest of ``LivePredictor.predict`` being snapshot and output
-    conversion. Stages are timed by wrapping the methods, so nested stages sum to their parent
+    anchor-oriented decoder), the rest of ``LivePredictor.predict`` being preprocessing and
+    output conversion (the snapshot is taken before, as in :func:`time_model_work`). Stages are
+    timed by wrapping the methods, so nested stages sum to their parent
     up to the wrapper's cost (~µs)."""
-    from .live import LivePredictor
     old = torch.get_num_threads()
     out = {'threads': threads, 'results': []}
     with tempfile.TemporaryDirectory() as d:
@@ -456,21 +456,17 @@ def bench_stages(model: 'str | CoPADConfig' = '', agents=(64,), threads: int = 1
                 wrap(m.mode_attention, 'forward', 'predict.decode.mode_attention')
             wrap(m.decoder, 'forward', 'predict.decode.decoder')
             for n in agents:
-                stream, hd_map, lights = live_stream(n, 49 + warmup + frames)
-                live = LivePredictor(fc, max_agents=max(256, n))
+                arm = _LiveArm(fc, *live_stream(n, 49 + warmup + frames))
+                arm.feed(49)
                 total = []
-                for k, frame in enumerate(stream):
-                    live.add_frame(frame)
-                    if k < 49:
-                        continue
-                    if k == 49 + warmup:
+                for i in range(warmup + frames):
+                    if i == warmup:
                         times.clear()
-                    t = time.perf_counter()
-                    _, reason = live.predict(hd_map, lights)
+                    wall, _, _, reason = arm.step()
                     if reason:
                         raise RuntimeError(f'fallback: {reason}')
-                    if k >= 49 + warmup:
-                        total.append(time.perf_counter() - t)
+                    if i >= warmup:
+                        total.append(wall)
                 res = {'agents': n, 'frames': len(total), 'live_predict': _stats_ms(total),
                        'stages_p50_ms': {k: float(np.median(v) * 1e3) * len(v) / len(total)
                                          for k, v in sorted(times.items())}}
