@@ -27,6 +27,10 @@ def test_launcher_starts_both_nodes_and_sigterm_reaps_everything(ros_isolation, 
     proc = launch(ros_isolation)
     ros_client.wait_for_publishers('/v2x/fused/tracks', timeout=30)
     ros_client.wait_for_publishers('/v2x/predictions', timeout=30)
+    # A publisher is up before the node's first log line; SIGTERM only once both have spoken,
+    # so the check that both outputs were forwarded does not race the fusion node's start-up line.
+    assert wait_until(lambda: '[fusion]' in proc.output() and '[predictor]' in proc.output(),
+                      30), proc.output()
     kids = children_of(proc.pid)
     assert len(kids) >= 2, proc.output()
     os.kill(proc.pid, signal.SIGTERM)
