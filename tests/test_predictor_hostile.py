@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from copad_testing import (predictor_topics, wait_predictor_ready,
+from copad_testing import (predictor_topics, wait_predictor_ready, wait_until,
                            assert_probabilities_sum_to_one, make_tracks, publish_frames,
                            start_predictor, straight_line_frames)
 from copad_testing.assertions import stamp_ns
@@ -330,7 +330,7 @@ def test_failed_inference_worker_is_restarted_and_counted(ros_isolation):
 
         def feed_until(predicate, frames_):
             for f in frames_:
-                node._store(f, time.monotonic_ns())
+                node._store([f], time.monotonic_ns())
                 deadline = time.monotonic() + 10
                 while not predicate() and time.monotonic() < deadline:
                     time.sleep(0.02)
@@ -343,7 +343,7 @@ def test_failed_inference_worker_is_restarted_and_counted(ros_isolation):
         assert 'injected failure' in node.last_problem
         # 2: a BaseException ends the thread -> the diagnostics timer restarts it.
         old = node._worker
-        node._store(frames[2], time.monotonic_ns())
+        node._store([frames[2]], time.monotonic_ns())
         old.join(timeout=10)
         assert not old.is_alive()
         node._publish_diagnostics()
@@ -351,6 +351,70 @@ def test_failed_inference_worker_is_restarted_and_counted(ros_isolation):
         assert node._worker.is_alive()
         before = node.counts['predicted']
         assert feed_until(lambda: node.counts['predicted'] > before, frames[3:])
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def test_frames_the_stamp_guard_releases_together_are_all_predicted(ros_isolation):
+    """A replay's next scene: the stamps jump an hour ahead. The guard holds that frame until
+    the next one confirms the jump, then releases both at once: both are predicted, in order,
+    each from its own history (nothing counted as skipped); a frame arriving while the worker
+    is still busy does replace the one waiting (skipped, counted)."""
+    import threading
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from copad_msgs_py.convert import track_array_to_arrays
+    from copad_predictor.node import PredictorNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_isolation.domain_id)
+    node = PredictorNode(context=ctx, parameter_overrides=[Parameter('checkpoint', value='none')])
+    seen = []
+    real = node._predict_and_publish
+
+    def record(snap, stamp_ns, *rest):
+        seen.append((stamp_ns, snap.stamp_ns))
+        return real(snap, stamp_ns, *rest)
+
+    node._predict_and_publish = record
+    try:
+        hour = 3600 * 10**9
+        first = [track_array_to_arrays(m, strict=False)
+                 for m in straight_line_frames(3, [1, 2], source=3)]
+        later = [track_array_to_arrays(m, strict=False)
+                 for m in straight_line_frames(2, [1, 2], source=3,
+                                               t0_ns=1_626_155_000 * 10**9 + hour)]
+        for a in first + later:
+            node._on_arrays(a, time.monotonic_ns())
+            assert wait_until(lambda: not node._pending, 10)
+            time.sleep(0.05)
+        assert wait_until(lambda: node.counts['predicted'] == 5, 10), node.counts
+        assert node.counts['skipped'] == 0
+        stamps = [int(a.stamp_ns) for a in first + later]
+        assert [s for s, _ in seen] == stamps
+        assert all(s == snap for s, snap in seen)      # each predicted from its own history
+        # the worker is busy: of 3 frames arriving meanwhile, only the newest is predicted
+        gate = threading.Event()
+
+        def slow(snap, stamp_ns, *rest):
+            gate.wait(10)
+            return record(snap, stamp_ns, *rest)
+
+        node._predict_and_publish = slow
+        more = [track_array_to_arrays(m, strict=False)
+                for m in straight_line_frames(4, [1, 2], source=3,
+                                              t0_ns=1_626_155_000 * 10**9 + hour + 2 * 10**8)]
+        node._on_arrays(more[0], time.monotonic_ns())
+        assert wait_until(lambda: not node._pending, 10)       # the worker holds it
+        for a in more[1:]:
+            node._on_arrays(a, time.monotonic_ns())
+        gate.set()
+        assert wait_until(lambda: node.counts['predicted'] == 7, 10), node.counts
+        assert node.counts['skipped'] == 2
+        assert [s for s, _ in seen[-2:]] == [int(more[0].stamp_ns), int(more[-1].stamp_ns)]
     finally:
         node.close()
         node.destroy_node()

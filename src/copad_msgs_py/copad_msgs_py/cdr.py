@@ -1,4 +1,6 @@
-"""Fast CDR encoding of PredictionArray straight from numpy (no per-point message objects).
+"""Fast CDR encoding straight from numpy (no per-point message objects): PredictionArray here,
+and :class:`CdrWriter` for other messages with long point sequences (the predictor's RViz
+markers, ``copad_predictor.markers``).
 
 A forecast of 64 agents is 64 x 6 x 50 = 19,200 points; building that many rclpy ``Point``
 objects costs tens of milliseconds, more than the model. This encoder writes the same bytes
@@ -20,7 +22,10 @@ _HEADER = b'\x00\x01\x00\x00'      # CDR little endian encapsulation
 NS = 1_000_000_000
 
 
-class _Writer:
+class CdrWriter:
+    """XCDR1 little-endian writer: each primitive aligned to its size, counted from the end of
+    the 4-byte encapsulation header (as rmw_fastrtps serialises)."""
+
     def __init__(self):
         self.parts: list[bytes] = []
         self.pos = 0                 # offset from the end of the encapsulation header
@@ -39,6 +44,21 @@ class _Writer:
         self.align(4)
         self.raw(struct.pack('<I', v))
 
+    def i32(self, v: int) -> None:
+        self.align(4)
+        self.raw(struct.pack('<i', v))
+
+    def u8(self, v: int) -> None:
+        self.raw(struct.pack('<B', v))
+
+    def f32s(self, *v: float) -> None:
+        self.align(4)
+        self.raw(struct.pack(f'<{len(v)}f', *v))
+
+    def f64s(self, *v: float) -> None:
+        self.align(8)
+        self.raw(struct.pack(f'<{len(v)}d', *v))
+
     def time(self, ns: int) -> None:
         sec, nsec = divmod(int(ns), NS)
         self.align(4)
@@ -54,30 +74,110 @@ class _Writer:
         self.u32(len(xy))
         if len(xy):
             self.align(8)
+            self.points_block(xy)
+
+    def points_block(self, xy: np.ndarray) -> None:
+        """The (T, 2) points of a sequence whose length and alignment are already written."""
+        if len(xy):
             block = np.zeros((len(xy), 3), '<f8')
             block[:, :2] = xy
             self.raw(block.tobytes())
 
+    def bytes(self) -> bytes:
+        """The serialized message: encapsulation header + everything written."""
+        return _HEADER + b''.join(self.parts)
+
+
+
+def repeat_record(w: CdrWriter, start: int, record_align: int, fills: list) -> bytes:
+    """``w``'s bytes followed by copies of its last record, filled in by numpy.
+
+    The record is what ``w`` wrote from offset ``start`` (the record's first field, aligned to
+    ``record_align``, its own alignment) to its end: one element of a sequence whose elements
+    all have the same layout (same string and sequence lengths). Each copy is followed by the
+    padding that aligns the next element; that period must be a multiple of 8, so every copy
+    has the record's alignment and hence its bytes. ``fills``: [(offset of a field in the
+    record, as a stream offset of ``w``; (copies, nbytes) uint8 values of that field per copy)].
+    Sequences of thousands of points are then one copy each instead of Python per field.
+    """
+    size = w.pos - start
+    period = size + (-w.pos) % record_align
+    if period % 8:
+        raise ValueError(f'record period {period} is not a multiple of 8: copies would differ')
+    count = len(fills[0][1]) if fills else 0
+    head = w.bytes()
+    if count == 0:
+        return head
+    template = np.zeros(period, np.uint8)
+    template[:size] = np.frombuffer(head, np.uint8)[len(_HEADER) + start:]
+    copies = np.tile(template, (count, 1))
+    for offset, values in fills:
+        at = offset - start
+        copies[:, at:at + values.shape[1]] = values
+    return head + bytes(period - size) + copies.tobytes()[:count * period - (period - size)]
+
+
+def as_bytes(a: np.ndarray, dtype: str) -> np.ndarray:
+    """(count, ...) values -> (count, nbytes) uint8, little endian."""
+    a = np.ascontiguousarray(a, dtype)
+    return a.view(np.uint8).reshape(len(a), a.itemsize * int(np.prod(a.shape[1:])))
+
+
+def points_bytes(xy: np.ndarray) -> np.ndarray:
+    """(count, T, 2) -> the (count, T * 24) bytes of T geometry_msgs/Point (z = 0) each."""
+    block = np.zeros((*xy.shape[:-1], 3), '<f8')
+    block[..., :2] = xy
+    return as_bytes(block, '<f8')
+
 
 def encode_prediction_array(p: PredictionArrays) -> bytes:
-    """PredictionArrays -> serialized copad_msgs/msg/PredictionArray (CDR bytes)."""
-    w = _Writer()
+    """PredictionArrays -> serialized copad_msgs/msg/PredictionArray (CDR bytes).
+
+    Agent 0 is written field by field; the others (every agent has K modes of T points) are
+    copies of it with their id, types, probabilities, points and scales filled in
+    (:func:`repeat_record`): ~0.3 ms instead of ~4 ms at 64 agents."""
+    w = CdrWriter()
     w.time(p.stamp_ns)
     w.string(p.frame_id)
     w.time(p.time_step_ns)           # builtin_interfaces/Duration has Time's layout
     w.string(p.model)
     n, k = p.probability.shape
     w.u32(n)
-    prob = p.probability.astype('<f4')
+    if n == 0:
+        return w.bytes()
+    prob = np.ascontiguousarray(p.probability, '<f4')
     pos = np.ascontiguousarray(p.positions, '<f8')
     scales = None if p.scales is None else np.ascontiguousarray(p.scales, '<f8')
-    for i in range(n):
-        w.align(8)
-        w.raw(struct.pack('<QBB', int(p.track_id[i]), int(p.type[i]), int(p.sub_type[i])))
-        w.u32(k)
-        for j in range(k):
-            w.align(4)
-            w.raw(prob[i, j].tobytes())
-            w.points(pos[i, j])
-            w.points(scales[i, j] if scales is not None else np.zeros((0, 2)))
-    return _HEADER + b''.join(w.parts)
+    w.align(8)                       # AgentPrediction starts with a uint64
+    start = w.pos
+    w.raw(struct.pack('<QBB', int(p.track_id[0]), int(p.type[0]), int(p.sub_type[0])))
+    w.u32(k)
+    at_prob, at_pos, at_scales = [], [], []
+    for j in range(k):
+        w.align(4)
+        at_prob.append(w.pos)
+        w.raw(prob[0, j].tobytes())
+        t = pos.shape[2]
+        w.u32(t)
+        if t:                        # a sequence's elements align only when there are some
+            w.align(8)
+        at_pos.append(w.pos)
+        w.points_block(pos[0, j])
+        w.u32(t if scales is not None else 0)
+        if scales is not None:
+            if t:
+                w.align(8)
+            at_scales.append(w.pos)
+            w.points_block(scales[0, j])
+    rest = slice(1, n)
+    ids = np.zeros((n - 1, 10), np.uint8)
+    ids[:, :8] = as_bytes(p.track_id[rest], '<u8')
+    ids[:, 8] = p.type[rest]
+    ids[:, 9] = p.sub_type[rest]
+    fills = [(start, ids)]
+    for j in range(k):
+        fills.append((at_prob[j], as_bytes(prob[rest, j], '<f4')))
+        fills.append((at_pos[j], points_bytes(pos[rest, j])))
+        if scales is not None:
+            fills.append((at_scales[j], points_bytes(scales[rest, j])))
+    return repeat_record(w, start, 8, fills)

@@ -3,6 +3,7 @@ to deserialise a malformed message on take) is logged, counted and the node keep
 SIGINT/SIGTERM end the loop cleanly."""
 from __future__ import annotations
 
+import gc
 import sys
 
 import rclpy
@@ -28,6 +29,16 @@ def spin_resilient(node, on_error=None) -> None:
         executor.shutdown(timeout_sec=1.0)
 
 
+def freeze_startup_objects() -> None:
+    """Move everything built so far (modules, torch and the model, rclpy, the node) out of the
+    cyclic garbage collector's reach: it lives as long as the process, yet every full
+    collection scanned it. Measured in the predictor (~250k objects): a full collection took
+    ~150 ms, stopping the inference thread and the executor alike (frames skipped, p99 up);
+    after ``gc.freeze()`` 0.0 ms. Objects made later (per frame) are collected as before."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(node_factory, args=None) -> None:
     """``main()`` of a CoPAD node: init, build, spin resiliently, shut down cleanly on
     SIGINT/SIGTERM (the node's optional ``close()`` is called before it is destroyed).
@@ -40,6 +51,7 @@ def run_node(node_factory, args=None) -> None:
     failed = None
     try:
         node = node_factory()
+        freeze_startup_objects()
         spin_resilient(node, getattr(node, 'count_callback_error', None))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -21,9 +21,13 @@ def sample(n=4, k=6, t=50, scales=True, seed=0):
         scales=rng.uniform(0.1, 3.0, (n, k, t, 2)) if scales else None)
 
 
-@pytest.mark.parametrize('n,scales', [(4, True), (3, False), (0, False), (1, True)])
-def test_fast_encoding_decodes_to_the_same_values(n, scales):
-    p = sample(n, scales=scales)
+# Agents 1.. are copies of agent 0 with their fields filled in (repeat_record): 0, 1, 2 and
+# more agents, one mode, one point, with and without scales.
+@pytest.mark.parametrize('n,scales,k,t', [(4, True, 6, 50), (3, False, 6, 50), (0, False, 6, 50),
+                                          (1, True, 6, 50), (2, False, 1, 1), (2, True, 1, 1),
+                                          (5, True, 3, 7), (6, False, 2, 3)])
+def test_fast_encoding_decodes_to_the_same_values(n, scales, k, t):
+    p = sample(n, k=k, t=t, scales=scales, seed=n + k + t)
     raw = encode_prediction_array(p)
     for msg in (deserialize_message(raw, PredictionArray),
                 typestore().deserialize_cdr(raw, 'copad_msgs/msg/PredictionArray')):

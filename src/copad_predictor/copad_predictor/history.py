@@ -7,6 +7,12 @@ Fixed-size numpy ring buffers, so memory is bounded by ``max_agents x steps`` wh
   them, whatever ``k1 - k0``: memory and time never depend on the time span), so a gap in the
   stream becomes missing steps (``valid == False``), which is what the model's masks expect;
 - a stamp earlier than the last one (bag loop, new scene) resets everything;
+- a track that moved farther since its last step than any road user can (:data:`JUMP_SPEED_MPS`
+  over the elapsed time, plus :data:`JUMP_MARGIN_M` for fusion noise) starts a new history
+  under its id (an id reused for another object: its old past would be a teleport in the
+  model's input); when more than half of the frame's known tracks jumped, the frame is a
+  *scene jump* (a replay moved to another place with its stamps running on) and everything is
+  reset, as for backwards stamps;
 - an agent not seen for ``drop_after_s`` is forgotten and its slot reused;
 - when all ``max_agents`` slots are taken, further new agents are refused and counted.
 
@@ -19,6 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from copad_dataset.scene import HISTORY_STEPS, STEP_S
+
+#: [m/s] no road user moves faster: a track displaced more than this x the elapsed time (+ the
+#: margin) since its last step is another object under a reused id (or another scene).
+JUMP_SPEED_MPS = 70.0
+#: [m] fusion noise allowance of the jump rule (a 0.1 s step: 7 m + 3 m = 10 m).
+JUMP_MARGIN_M = 3.0
 
 
 @dataclass
@@ -63,12 +75,15 @@ class AgentHistory:
         self._sub_type = np.zeros(a, dtype=np.uint8)
         self._used = np.zeros(a, dtype=bool)
         self._last_step = np.zeros(a, dtype=np.int64)
+        self._last_pos = np.zeros((a, 2))
         self._slot_of: dict[int, int] = {}
         self._origin_ns: int | None = None
         self._step: int | None = None
         self._stamp_ns = 0
         self.resets = 0
         self.refused_agents = 0
+        self.restarted_tracks = 0    # tracks that jumped and started a new history
+        self.last_reset_reason = ''
 
     def __len__(self) -> int:
         return len(self._slot_of)
@@ -82,12 +97,24 @@ class AgentHistory:
 
     def add_frame(self, stamp_ns: int, track_id, position, heading, velocity, obj_type,
                   sub_type) -> bool:
-        """Store one frame (M agents). Returns False if the stamp went backwards (state reset
-        first, then the frame is stored as the first of a new history)."""
+        """Store one frame (M agents). Returns False if the history was reset first (stamps
+        went backwards, or a scene jump: ``last_reset_reason`` says which); the frame is then
+        stored as the first of a new history."""
         went_back = self._step is not None and stamp_ns < self._stamp_ns - self.step_ns // 2
-        if went_back:
+        reason = 'stamps went backwards' if went_back else ''
+        ids = np.asarray(track_id, dtype=np.uint64)
+        xy = np.asarray(position, dtype=np.float64)[:, :2]
+        jumped = np.zeros(len(ids), bool)
+        if not reason and self._step is not None and len(ids):
+            jumped, known = self._jumps(stamp_ns, ids, xy)
+            if known and jumped.sum() * 2 > known:
+                reason = (f'scene jump: {int(jumped.sum())} of {known} known tracks moved more '
+                          f'than {JUMP_SPEED_MPS:g} m/s allows')
+        if reason:
             self.resets += 1
+            self.last_reset_reason = reason
             self.reset()
+            jumped = np.zeros(len(ids), bool)
         if self._origin_ns is None:
             self._origin_ns = int(stamp_ns)
         k = int(round((int(stamp_ns) - self._origin_ns) / self.step_ns))
@@ -102,11 +129,14 @@ class AgentHistory:
         self._stamp_ns = int(stamp_ns)
         slot_t = k % self.steps
 
-        ids = np.asarray(track_id, dtype=np.uint64)
         slots = np.array([self._slot_for(int(i), k) for i in ids.tolist()], dtype=np.int64)
         ok = slots >= 0
+        restart = slots[ok & jumped]
+        self._valid[restart] = False                 # another object under a known id
+        self.restarted_tracks += len(restart)
         s = slots[ok]
-        self._pos[s, slot_t] = np.asarray(position, dtype=np.float64)[ok, :2]
+        self._pos[s, slot_t] = xy[ok]
+        self._last_pos[s] = xy[ok]
         self._heading[s, slot_t] = np.asarray(heading, dtype=np.float64)[ok]
         self._vel[s, slot_t] = np.asarray(velocity, dtype=np.float64)[ok, :2]
         self._type[s] = np.asarray(obj_type, dtype=np.uint8)[ok]
@@ -114,7 +144,21 @@ class AgentHistory:
         self._valid[s, slot_t] = True
         self._last_step[s] = k
         self._forget_stale(k)
-        return not went_back
+        return not reason
+
+    def _jumps(self, stamp_ns: int, ids: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, int]:
+        """(tracks of the frame that moved impossibly far since their last step, known tracks)."""
+        slots = np.array([self._slot_of.get(int(i), -1) for i in ids.tolist()], dtype=np.int64)
+        known = slots >= 0
+        jumped = np.zeros(len(ids), bool)
+        if known.any():
+            k = int(round((int(stamp_ns) - self._origin_ns) / self.step_ns))
+            s = slots[known]
+            dt = np.maximum(k - self._last_step[s], 1) * (self.step_ns / 1e9)
+            with np.errstate(invalid='ignore', over='ignore'):
+                moved = np.hypot(*(xy[known] - self._last_pos[s]).T)
+            jumped[known] = ~(moved <= JUMP_SPEED_MPS * dt + JUMP_MARGIN_M)
+        return jumped, int(known.sum())
 
     def _slot_for(self, track_id: int, k: int) -> int:
         slot = self._slot_of.get(track_id)

@@ -30,9 +30,10 @@ PROBABILITY_SUM_TOL = 1e-3
 class FrameReport:
     accepted: bool          # the frame went into the history
     dropped_tracks: int     # tracks removed by sanitising
-    reset: bool             # stamps went backwards: history reset first
+    reset: bool             # history reset first (stamps went backwards, or a scene jump)
     problem: str = ''
     reasons: dict = field(default_factory=dict)   # dropped tracks by reason (add_frame)
+    reset_reason: str = ''
 
 
 class LivePredictor:
@@ -76,7 +77,8 @@ class LivePredictor:
         k.heading = (np.asarray(k.heading, np.float64) + np.pi) % (2 * np.pi) - np.pi
         went_forward = self.history.add_frame(k.stamp_ns, k.id, k.position, k.heading, k.velocity,
                                               k.type, k.sub_type)
-        return FrameReport(True, dropped, not went_forward, problem, reasons)
+        return FrameReport(True, dropped, not went_forward, problem, reasons,
+                           '' if went_forward else self.history.last_reset_reason)
 
     def predict(self, lanes=None, lights: dict | None = None, snapshot=None):
         """Predict the agents of the newest frame. ``snapshot``: a :meth:`snapshot` taken

@@ -19,6 +19,7 @@ import os
 # passive ones (docs/benchmarking.md, "Threads"). Must be set before torch is loaded.
 os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
 
+import collections  # noqa: E402
 import math  # noqa: E402
 import re
 import sys
@@ -32,7 +33,7 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArray
 from copad_msgs_py import convert
@@ -45,6 +46,7 @@ from copad_predictor.bounded_input import (InputCaps, InputRefused, check_hdmap,
                                            decode_lane_map)
 from copad_predictor.inference import Forecaster
 from copad_predictor.live import LivePredictor, check_prediction
+from copad_predictor.markers import encode_prediction_markers
 
 try:  # bounded reading of serialized messages (raw subscriptions)
     from copad_msgs_py import cdr_read
@@ -219,7 +221,9 @@ class PredictorNode(Node):
         self.latency = LatencyStats()
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
-        self._pending = None            # (stamp_ns, receive_monotonic_ns) of the newest frame
+        # Frames waiting for the worker, oldest first: (stamp_ns, receive_monotonic_ns, snapshot
+        # taken when it entered the history, or None = take it at pick time: the newest frame).
+        self._pending: collections.deque = collections.deque()
         self._last_predict = 0.0
         self._latest_for_markers = None
         self._closing = False
@@ -354,25 +358,37 @@ class PredictorNode(Node):
             self.counts['dropped_messages'] += self.stamp_guard.dropped - before
             self.counts['bad_stamps'] += self.stamp_guard.dropped - before
             self._problem(f'fused frame: {self.stamp_guard.last_reason}')
-        for frame in frames:
-            self._store(frame, received)
+        self._store(frames, received)
 
-    def _store(self, arrays, received: int) -> None:
+    def _store(self, frames: list, received: int) -> None:
+        """Frames released together (the stamp guard confirming a jump in time, e.g. the next
+        scene of a replay) are all predicted, oldest first, each from the history as it was
+        when it came in. A frame that arrives while earlier ones still wait for the worker
+        replaces them (counted as skipped): the worker is behind and the newest frame matters."""
+        if not frames:
+            return
         with self._cond:
-            report = self.live.add_frame(arrays)
-            if report.dropped_tracks:
-                self.counts['dropped_tracks'] += report.dropped_tracks
-                for reason, n in getattr(report, 'reasons', {}).items():
-                    self.dropped_by_reason[reason] = self.dropped_by_reason.get(reason, 0) + n
-                self._problem(report.problem)
-            if report.reset:
-                self.counts['resets'] += 1
-                self.get_logger().info('stamps went backwards: history reset')
-            self.counts['frames'] += 1
-            if self._pending is not None:
-                self.counts['skipped'] += 1
-            self._pending = (arrays.stamp_ns, received)
+            self.counts['skipped'] += len(self._pending)
+            self._pending.clear()
+            for i, arrays in enumerate(frames):
+                self._add_to_history(arrays)
+                last = i == len(frames) - 1
+                self._pending.append((arrays.stamp_ns, received,
+                                      None if last else self.live.snapshot()))
             self._cond.notify()
+
+    def _add_to_history(self, arrays) -> None:
+        """One frame into the 5 s history (the caller holds the lock); counts and reports."""
+        report = self.live.add_frame(arrays)
+        if report.dropped_tracks:
+            self.counts['dropped_tracks'] += report.dropped_tracks
+            for reason, n in getattr(report, 'reasons', {}).items():
+                self.dropped_by_reason[reason] = self.dropped_by_reason.get(reason, 0) + n
+            self._problem(report.problem)
+        if report.reset:
+            self.counts['resets'] += 1
+            self.get_logger().info(f'{report.reset_reason}: history reset')
+        self.counts['frames'] += 1
 
     def _set_map(self, map_id: str, lanes: list, where: str) -> None:
         from copad_dataset.scene import HDMap
@@ -456,7 +472,7 @@ class PredictorNode(Node):
     def _work(self) -> None:
         while True:
             with self._cond:
-                while self._pending is None and not self._closing:
+                while not self._pending and not self._closing:
                     self._cond.wait(0.2)
                 if self._closing:
                     return
@@ -466,9 +482,9 @@ class PredictorNode(Node):
                     if left > 0:
                         self._cond.wait(min(left, 1.0))    # bounded: never an overflow
                         continue
-                stamp_ns, received = self._pending
-                self._pending = None
-                snap = self.live.snapshot()
+                stamp_ns, received, snap = self._pending.popleft()
+                if snap is None:
+                    snap = self.live.snapshot()
                 lanes, lights = self.lanes, dict(self.lights)
             self._last_predict = time.monotonic()
             try:
@@ -501,27 +517,9 @@ class PredictorNode(Node):
     def _publish_markers(self) -> None:
         arrays, self._latest_for_markers = self._latest_for_markers, None
         if arrays is not None and self.markers:
-            self.marker_pub.publish(self._markers(arrays))
-
-    def _markers(self, p) -> MarkerArray:
-        out = MarkerArray()
-        clear = Marker(action=Marker.DELETEALL)      # stale markers of the previous frame go
-        clear.header.frame_id = p.frame_id
-        out.markers.append(clear)
-        stamp = convert.rclpy_factory().time(p.stamp_ns)
-        from geometry_msgs.msg import Point
-        for i in range(len(p)):
-            for k in range(p.positions.shape[1]):
-                m = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns='copad_predictions',
-                           id=i * p.positions.shape[1] + k)
-                m.header.frame_id, m.header.stamp = p.frame_id, stamp
-                m.scale.x = float(self.line_width)
-                m.pose.orientation.w = 1.0
-                m.color.r, m.color.g, m.color.b = 0.1, 0.4, 1.0
-                m.color.a = float(0.15 + 0.85 * p.probability[i, k])
-                m.points = [Point(x=float(x), y=float(y)) for x, y in p.positions[i, k].tolist()]
-                out.markers.append(m)
-        return out
+            # Serialized from numpy (copad_predictor.markers): as rclpy objects, the 384 strips
+            # of 64 agents cost ~100 ms of this thread and of the GIL per drawing.
+            self.marker_pub.publish(encode_prediction_markers(arrays, self.line_width))
 
     # ----------------------------------------------------------------- diagnostics
     def _publish_diagnostics(self) -> None:

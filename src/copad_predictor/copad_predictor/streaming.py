@@ -82,6 +82,10 @@ class StreamingEncoder:
 
     #: Catching up more new steps than this at once costs more than a rebuild.
     MAX_CATCH_UP = 12
+    #: A rebuild over at most this many non-empty columns encodes them one by one, as frames
+    #: do (cost ~ one frame's update per column), instead of the dense pass over all T columns
+    #: (~ a full forward): after a reset or a scene jump the buffer holds one step per agent.
+    REBUILD_BY_COLUMNS_MAX = 8
 
     def __init__(self, model, cfg: CoPADConfig, max_agents: int = 512):
         if cfg.num_views != 1:
@@ -330,6 +334,9 @@ class StreamingEncoder:
             return
         if n > self.max_agents:
             raise ValueError(f'{n} agents buffered, the streaming cache holds {self.max_agents}')
+        if snap.valid.any(axis=0).sum() <= self.REBUILD_BY_COLUMNS_MAX:
+            self._advance(snap, self.T, k_new)        # empty columns cost nothing there
+            return
         enc = self.enc
         ks = k_new - (self.T - 1) + np.arange(self.T)
         valid = torch.from_numpy(snap.valid.copy())[None]                       # (1,N,T)

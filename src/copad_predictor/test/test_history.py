@@ -115,3 +115,36 @@ def test_stamps_near_zero_or_negative_then_the_stream_recovers():
     frame(h, 11, [1])
     snap = h.snapshot()
     assert snap.stamp_ns == T0 + 11 * S and snap.valid[0, -2:].all() and snap.valid.sum() == 2
+
+
+def test_a_track_that_jumps_starts_a_new_history_under_its_id():
+    """Id 2 reappears 60 m away one step later (another object under a reused id): only its
+    past is cleared; id 1, moving at 30 m/s with 1 m of noise, keeps its 10 steps."""
+    h = AgentHistory()
+    for k in range(10):
+        frame(h, k, [1, 2, 3], x=[3.0 * k + (k % 2), 0.0, 5.0])
+    assert frame(h, 10, [1, 2, 3], x=[30.0, 60.0, 5.0])
+    snap = h.snapshot()
+    valid = dict(zip(snap.track_id.tolist(), snap.valid.sum(axis=1).tolist()))
+    assert valid == {1: 11, 2: 1, 3: 11}
+    assert h.restarted_tracks == 1 and h.resets == 0
+
+
+def test_a_track_back_after_a_gap_is_judged_on_the_elapsed_time():
+    h = AgentHistory(drop_after_s=5.0)
+    for k in range(5):
+        frame(h, k, [1, 9], x=[0.0, 0.0])
+    frame(h, 35, [1, 9], x=[150.0, 0.0])        # 150 m in 3.1 s: 48 m/s, possible
+    assert h.restarted_tracks == 0 and h.snapshot().valid.sum(axis=1).tolist() == [6, 6]
+
+
+def test_a_scene_jump_resets_everything_and_says_so():
+    """Most known tracks moved 1 km in one step, stamps running on: another scene (a replay of
+    concatenated scenes reusing ids): the old scene's agents go too."""
+    h = AgentHistory()
+    for k in range(20):
+        frame(h, k, [1, 2, 3, 4], x=[k, k, k, k])
+    assert not frame(h, 20, [1, 2, 3, 7], x=[1000.0, 1000.0, 20.0, 1000.0])
+    assert h.resets == 1 and h.last_reset_reason.startswith('scene jump: 2 of 3 known tracks')
+    snap = h.snapshot()
+    assert sorted(snap.track_id.tolist()) == [1, 2, 3, 7] and snap.valid.sum() == 4

@@ -368,3 +368,27 @@ def test_shipped_checkpoint_streams():
     assert checked >= 9
     print('shipped checkpoint: max abs error %.2e m, %.2e' % tuple(errs))
     assert errs[0] <= 1e-4 and errs[1] <= PROB_TOL, errs
+
+
+def test_rebuild_column_by_column_equals_the_dense_rebuild(tiny_model):
+    """A rebuild over few held steps (a reset, a scene jump) encodes them column by column as
+    frames do; over 30 held steps both ways must give the same outputs and encode as much."""
+    model, cfg = tiny_model
+    stream = Stream(12, agents=7, steps=30)
+    outs = {}
+    for by_columns in (0, 50):
+        f = Forecaster.from_model(model, cfg, streaming=True)
+        f.stream.REBUILD_BY_COLUMNS_MAX = by_columns
+        live = LivePredictor(f)
+        for k in range(30):          # no prediction before the last frame: one rebuild of 30 steps
+            live.add_frame(stream.frame(k))
+        outs[by_columns] = (live.predict(small_map(), stream.lights[29])[0],
+                            f.stream.stats.encoded_steps, f.stream.stats.rebuilds)
+    (a, na, ra), (b, nb, rb) = outs[0], outs[50]
+    assert ra == rb == 1 and na == nb == int(stream_valid_steps(stream, 30))
+    assert np.abs(a.positions - b.positions).max() <= LOC_TOL
+    assert np.abs(a.probability - b.probability).max() <= PROB_TOL
+
+
+def stream_valid_steps(stream, steps):
+    return sum(len(stream.frame(k)) for k in range(steps))
