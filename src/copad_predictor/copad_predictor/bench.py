@@ -769,6 +769,9 @@ def main(argv=None) -> int:
     ap.add_argument('--rounds', type=int, default=4, help='threads: rounds of blocks')
     ap.add_argument('--block', type=int, default=8, help='threads: frames per block')
     ap.add_argument('--no-contention', action='store_true', help='threads: no CPU hog cells')
+    ap.add_argument('--policies', nargs='+', default=['default', 'PASSIVE'],
+                    choices=['default', 'PASSIVE'],
+                    help='threads: OMP_WAIT_POLICY values to compare (default: both)')
     ap.add_argument('--json')
     args = ap.parse_args(argv)
     model = _model_arg(args)
@@ -791,7 +794,9 @@ def main(argv=None) -> int:
     if 'threads' in args.what:
         res['threads'] = bench_threads(model, (args.agents or [64])[0], args.block, args.rounds,
                                        contention=(False,) if args.no_contention
-                                       else (False, True))
+                                       else (False, True),
+                                       policies=tuple('' if p == 'default' else p
+                                                      for p in args.policies))
     if 'preprocess' in args.what:
         res['preprocess'] = bench_preprocess(cfg, live_agents=tuple(args.agents or (64,)))
     if 'train' in args.what:
