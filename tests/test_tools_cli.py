@@ -1,5 +1,5 @@
-"""Every tool under tools/ answers --help (exit 0, a usage line), and the coverage table runs on
-a tiny synthesized split."""
+"""Every tool under tools/ and both nodes answer --help (exit 0, a usage line; a node starts
+nothing), and the coverage table runs on a tiny synthesized split."""
 import subprocess
 import sys
 from pathlib import Path
@@ -33,3 +33,12 @@ def test_view_coverage_table(tmp_path):
     bad = subprocess.run([sys.executable, str(ROOT / 'tools' / 'view_coverage.py'), '--data',
                           str(tmp_path / 'nothing')], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and 'no such folder' in bad.stderr
+
+
+@pytest.mark.parametrize('node', ['copad-fusion-node', 'copad-predictor-node'])
+def test_node_answers_help_with_its_parameters_and_starts_nothing(node):
+    r = subprocess.run([node, '--help'], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f'usage: {node}') and '\nparameters:\n' in r.stdout
+    assert 'frame_id' in r.stdout and 'diagnostics_period_s' in r.stdout
+    assert '[INFO]' not in r.stdout + r.stderr          # no node was built

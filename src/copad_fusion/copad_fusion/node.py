@@ -105,6 +105,18 @@ def from_frame(frame: FusedFrame, stamp_ns: int, frame_id: str) -> TrackArrays:
     return a
 
 
+#: The node's own parameters beside FusionConfig's: (name, default, description, read-only).
+OWN_PARAMETERS = (
+    ('frame_id', 'map', 'world frame expected on input and used on output '
+     f'(non-empty, at most {MAX_FRAME_ID} characters)', False),
+    ('max_vehicle_rate_hz', 50.0, 'flood guard: vehicle frames beyond this many per second are '
+     'dropped [Hz], in [1, 10000]', False),
+    ('max_future_stamp_s', 5.0, 'a frame this far ahead of the stream is dropped unless the '
+     'next one confirms the jump [s], in (0, 1e6]', True),
+    ('diagnostics_period_s', 1.0, 'diagnostics period [s], in [0.01, 3600]', True),
+)
+
+
 class FusionNode(Node):
     NODE_NAME = 'copad_fusion'
 
@@ -121,15 +133,12 @@ class FusionNode(Node):
             self.config = FusionConfig.from_ros_params(values)
         except (KeyError, TypeError, ValueError) as exc:
             raise StartupError(str(exc).strip('"')) from None
-        self.frame_id = p('frame_id', 'map', 'world frame expected on input and used on output '
-                          f'(non-empty, at most {MAX_FRAME_ID} characters)')
-        self.max_rate_hz = p('max_vehicle_rate_hz', 50.0, 'flood guard: vehicle frames beyond '
-                             'this many per second are dropped [Hz], in [1, 10000]')
-        self.max_future_s = p('max_future_stamp_s', 5.0, 'a frame this far ahead of the stream '
-                              'is dropped unless the next one confirms the jump [s], in (0, 1e6]',
-                              read_only=True)
-        period = p('diagnostics_period_s', 1.0, 'diagnostics period [s], in [0.01, 3600]',
-                   read_only=True)
+        own = {name: p(name, default, text, read_only=ro)
+               for name, default, text, ro in OWN_PARAMETERS}
+        self.frame_id = own['frame_id']
+        self.max_rate_hz = own['max_vehicle_rate_hz']
+        self.max_future_s = own['max_future_stamp_s']
+        period = own['diagnostics_period_s']
         caps = self.config.caps
         self.limits = Limits(max_tracks=caps.max_message_tracks, max_lanes=caps.max_map_lanes,
                              max_lane_points=caps.max_lane_points, max_points=caps.max_map_points,
@@ -165,6 +174,18 @@ class FusionNode(Node):
             f'{self.resolve_topic_name("v2x/infrastructure/tracks")} -> '
             f'{self.resolve_topic_name("v2x/fused/tracks")} (gate {self.config.gate.max_distance} m, '
             f'max roadside age {self.config.online.max_roadside_age} s)')
+
+    @classmethod
+    def help_text(cls) -> str:
+        from copad_fusion.config import RANGES, range_text
+        from copad_msgs_py.spin import parameters_help
+        rows = [(name, default, f'FusionConfig.{name}' + (f' in {range_text(name)}'
+                                                           if name in RANGES else ''))
+                for name, default in FusionConfig().to_ros_params().items()]
+        rows += [(name, default, text) for name, default, text, _ in OWN_PARAMETERS]
+        return ('usage: copad-fusion-node [-h] [--ros-args -p NAME:=VALUE ... '
+                '--params-file fusion.yaml]\n\n' + __doc__.strip() + '\n\nparameters:\n'
+                + parameters_help(rows))
 
     def _declare(self, name: str, default, description: str, read_only: bool = False):
         """Declare one parameter; a value that cannot work stops the start with one line."""

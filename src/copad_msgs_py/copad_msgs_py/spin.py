@@ -39,18 +39,49 @@ def freeze_startup_objects() -> None:
     gc.freeze()
 
 
+def help_requested(args=None) -> bool:
+    """``-h`` / ``--help`` among the arguments before ``--ros-args`` (after it, rclpy's own)."""
+    argv = list(sys.argv[1:] if args is None else args)
+    if '--ros-args' in argv:
+        argv = argv[:argv.index('--ros-args')]
+    return '-h' in argv or '--help' in argv
+
+
+def node_help(node_factory) -> str:
+    """What ``--help`` prints: the node's ``help_text()`` (topics, parameters with defaults and
+    ranges) if it has one, else its module's docstring."""
+    if hasattr(node_factory, 'help_text'):
+        return node_factory.help_text()
+    module = sys.modules.get(getattr(node_factory, '__module__', ''), None)
+    return (getattr(module, '__doc__', None) or getattr(node_factory, '__doc__', '') or '').strip()
+
+
+def parameters_help(rows) -> str:
+    """Aligned 'name  default  description' lines of (name, default, description) rows."""
+    rows = [(n, repr(d), t) for n, d, t in rows]
+    w0 = max(len(r[0]) for r in rows)
+    w1 = min(max(len(r[1]) for r in rows), 24)
+    return '\n'.join(f'  {n:<{w0}}  {d:<{w1}}  {t}' for n, d, t in rows)
+
+
 def run_node(node_factory, args=None) -> None:
     """``main()`` of a CoPAD node: init, build, spin resiliently, shut down cleanly on
     SIGINT/SIGTERM (the node's optional ``close()`` is called before it is destroyed).
+    ``-h`` / ``--help`` (before ``--ros-args``) prints :func:`node_help` and starts nothing.
 
     A :class:`~copad_msgs_py.errors.StartupError` raised while the node is built (a parameter
     out of range...) is printed as one line on stderr and the process exits with status 2."""
     from copad_msgs_py.errors import StartupError
+    from copad_msgs_py.params import warn_unknown_parameters
+    if help_requested(args):
+        print(node_help(node_factory))
+        return
     rclpy.init(args=args)
     node = None
     failed = None
     try:
         node = node_factory()
+        warn_unknown_parameters(node)
         freeze_startup_objects()
         spin_resilient(node, getattr(node, 'count_callback_error', None))
     except (KeyboardInterrupt, ExternalShutdownException):
