@@ -37,7 +37,8 @@ def test_view_coverage_table(tmp_path):
 
 @pytest.mark.parametrize('node', ['copad-fusion-node', 'copad-predictor-node'])
 def test_node_answers_help_with_its_parameters_and_starts_nothing(node):
-    r = subprocess.run([node, '--help'], capture_output=True, text=True, timeout=60)
+    exe = Path(sys.executable).parent / node          # the venv's entry point (PATH may lack it)
+    r = subprocess.run([str(exe), '--help'], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith(f'usage: {node}') and '\nparameters:\n' in r.stdout
     assert 'frame_id' in r.stdout and 'diagnostics_period_s' in r.stdout
