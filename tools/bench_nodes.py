@@ -32,7 +32,8 @@ What it does (everything in an isolated ROS domain, every child ended by its pro
      and counts as +inf, so skipping cannot make the percentiles look better; reported as the
      miss count and p50/p99 (nearest rank; "miss" where the rank falls on a miss);
    - over predicted frames only (p50/p99 of the frames that got a prediction).
-   Also the fused stage alone (vehicle frame -> fused frame), CPU share of each node process
+   Also the fused stage alone (vehicle frame -> fused frame), the predictor stage (fused frame
+   -> prediction, same stamp), CPU share of each node process
    (psutil ``cpu_times`` user+system delta / wall time of the replay), the predictor's
    ``skipped`` counter and the fusion node's ``rate_limited`` drops (its 50 Hz flood guard),
    and the predictor's RSS before / after, in MB.
@@ -282,6 +283,7 @@ class Probe:
             self.fused: dict[int, int] = {}
             self.vehicle_count = 0
             self.fused_latency: list[float] = []
+            self.predictor_latency: list[float] = []    # fused frame -> prediction, ms
             self.latency: list[float] = []              # ms
             self.pred_agents: list[int] = []
             self.matched_agents: list[int] = []         # of predictions matched to a frame
@@ -322,6 +324,9 @@ class Probe:
             else:
                 self.latency.append((t - v) / 1e6)
                 self.matched_agents.append(count)
+            f = self.fused.get(stamp)
+            if f is not None:
+                self.predictor_latency.append((t - f) / 1e6)
 
     def _on_diag(self, msg) -> None:
         from copad_msgs_py.diagnostics import values_of
@@ -525,6 +530,7 @@ class NodeBench:
         d = {k: after[k] - before[k] for k in after}
         with self.probe.lock:
             lat, fl = list(self.probe.latency), list(self.probe.fused_latency)
+            pl = list(self.probe.predictor_latency)
             agents = [a for a in self.probe.matched_agents if a > 0]
             res = {'rate': rate, 'bag_seconds': bag_s, 'vehicle_frames': self.probe.vehicle_count,
                    'predictions': self.probe.predictions, 'unmatched_predictions':
@@ -533,6 +539,7 @@ class NodeBench:
         res['latency'] = _pcts(lat)
         res['latency_all_frames'] = all_frames_pcts(lat, res['vehicle_frames'])
         res['fused_latency'] = _pcts(fl)
+        res['predictor_latency'] = _pcts(pl)
         rss1 = self.rss_mb()
         res['rss_mb'] = {k: {'before': rss0[k], 'after': rss1[k]} for k in rss0}
         res['agents_per_prediction_mean'] = float(np.mean(agents)) if agents else 0.0
@@ -788,6 +795,11 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
         out.append((f'{n} agents 1x: fused stage p50 / p99',
                     f'{_f(r["fused_latency"]["p50_ms"])} / {_f(r["fused_latency"]["p99_ms"])} ms',
                     'vehicle frame -> /v2x/fused/tracks'))
+        if 'predictor_latency' in r:
+            pl = r['predictor_latency']
+            out.append((f'{n} agents 1x: predictor stage p50 / p99',
+                        f'{_f(pl["p50_ms"])} / {_f(pl["p99_ms"])} ms',
+                        '/v2x/fused/tracks -> /v2x/predictions (predicted frames)'))
         cpu = r['cpu_share']
         out.append((f'{n} agents 1x: CPU share fusion / predictor',
                     f'{_f(100 * cpu["fusion"], ".0f")} % / {_f(100 * cpu["predictor"], ".0f")} %',
