@@ -178,14 +178,12 @@ class FusionNode(Node):
     @classmethod
     def help_text(cls) -> str:
         from copad_fusion.config import RANGES, range_text
-        from copad_msgs_py.spin import parameters_help
+        from copad_msgs_py.spin import help_page
         rows = [(name, default, f'FusionConfig.{name}' + (f' in {range_text(name)}'
                                                            if name in RANGES else ''))
                 for name, default in FusionConfig().to_ros_params().items()]
         rows += [(name, default, text) for name, default, text, _ in OWN_PARAMETERS]
-        return ('usage: copad-fusion-node [-h] [--ros-args -p NAME:=VALUE ... '
-                '--params-file fusion.yaml]\n\n' + __doc__.strip() + '\n\nparameters:\n'
-                + parameters_help(rows))
+        return help_page('copad-fusion-node', 'fusion.yaml', __doc__, rows)
 
     def _declare(self, name: str, default, description: str, read_only: bool = False):
         """Declare one parameter; a value that cannot work stops the start with one line."""

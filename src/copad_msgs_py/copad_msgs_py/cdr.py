@@ -69,24 +69,20 @@ class CdrWriter:
         self.u32(len(data))
         self.raw(data)
 
-    def points(self, xy: np.ndarray) -> None:
-        """A sequence of geometry_msgs/Point (or Vector3) from (T, 2) [z = 0]."""
+    def points(self, xy: np.ndarray) -> int:
+        """A sequence of geometry_msgs/Point (or Vector3) from (T, 2) [z = 0]. Returns the stream
+        offset of its first point (where :func:`repeat_record` fills in another record's)."""
         self.u32(len(xy))
-        if len(xy):
+        if len(xy):                  # a sequence's elements align only when there are some
             self.align(8)
-            self.points_block(xy)
-
-    def points_block(self, xy: np.ndarray) -> None:
-        """The (T, 2) points of a sequence whose length and alignment are already written."""
+        at = self.pos
         if len(xy):
-            block = np.zeros((len(xy), 3), '<f8')
-            block[:, :2] = xy
-            self.raw(block.tobytes())
+            self.raw(_xyz(xy).tobytes())
+        return at
 
     def bytes(self) -> bytes:
         """The serialized message: encapsulation header + everything written."""
         return _HEADER + b''.join(self.parts)
-
 
 
 def repeat_record(w: CdrWriter, start: int, record_align: int, fills: list) -> bytes:
@@ -123,11 +119,16 @@ def as_bytes(a: np.ndarray, dtype: str) -> np.ndarray:
     return a.view(np.uint8).reshape(len(a), a.itemsize * int(np.prod(a.shape[1:])))
 
 
+def _xyz(xy: np.ndarray) -> np.ndarray:
+    """(..., 2) -> (..., 3) little-endian float64 with z = 0: geometry_msgs/Point's layout."""
+    block = np.zeros((*np.shape(xy)[:-1], 3), '<f8')
+    block[..., :2] = xy
+    return block
+
+
 def points_bytes(xy: np.ndarray) -> np.ndarray:
     """(count, T, 2) -> the (count, T * 24) bytes of T geometry_msgs/Point (z = 0) each."""
-    block = np.zeros((*xy.shape[:-1], 3), '<f8')
-    block[..., :2] = xy
-    return as_bytes(block, '<f8')
+    return as_bytes(_xyz(xy), '<f8')
 
 
 def encode_prediction_array(p: PredictionArrays) -> bytes:
@@ -153,22 +154,13 @@ def encode_prediction_array(p: PredictionArrays) -> bytes:
     w.raw(struct.pack('<QBB', int(p.track_id[0]), int(p.type[0]), int(p.sub_type[0])))
     w.u32(k)
     at_prob, at_pos, at_scales = [], [], []
+    no_scales = np.zeros((0, 2))
     for j in range(k):
         w.align(4)
         at_prob.append(w.pos)
         w.raw(prob[0, j].tobytes())
-        t = pos.shape[2]
-        w.u32(t)
-        if t:                        # a sequence's elements align only when there are some
-            w.align(8)
-        at_pos.append(w.pos)
-        w.points_block(pos[0, j])
-        w.u32(t if scales is not None else 0)
-        if scales is not None:
-            if t:
-                w.align(8)
-            at_scales.append(w.pos)
-            w.points_block(scales[0, j])
+        at_pos.append(w.points(pos[0, j]))
+        at_scales.append(w.points(scales[0, j] if scales is not None else no_scales))
     rest = slice(1, n)
     ids = np.zeros((n - 1, 10), np.uint8)
     ids[:, :8] = as_bytes(p.track_id[rest], '<u8')

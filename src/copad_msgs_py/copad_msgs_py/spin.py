@@ -56,12 +56,15 @@ def node_help(node_factory) -> str:
     return (getattr(module, '__doc__', None) or getattr(node_factory, '__doc__', '') or '').strip()
 
 
-def parameters_help(rows) -> str:
-    """Aligned 'name  default  description' lines of (name, default, description) rows."""
+def help_page(command: str, params_file: str, doc: str, rows) -> str:
+    """A node's ``--help``: usage line, its module docstring, then aligned
+    'name  default  description' lines of (name, default, description) rows."""
     rows = [(n, repr(d), t) for n, d, t in rows]
     w0 = max(len(r[0]) for r in rows)
     w1 = min(max(len(r[1]) for r in rows), 24)
-    return '\n'.join(f'  {n:<{w0}}  {d:<{w1}}  {t}' for n, d, t in rows)
+    table = '\n'.join(f'  {n:<{w0}}  {d:<{w1}}  {t}' for n, d, t in rows)
+    return (f'usage: {command} [-h] [--ros-args -p NAME:=VALUE ... --params-file {params_file}]'
+            f'\n\n{doc.strip()}\n\nparameters:\n{table}')
 
 
 def run_node(node_factory, args=None) -> None:

@@ -30,7 +30,7 @@ def mode_alpha(probability: np.ndarray) -> np.ndarray:
 def _marker(w: CdrWriter, stamp_ns: int, frame_id: str, ns: str, marker_id: int, kind: int,
             action: int, line_width: float, rgba: tuple, xy: np.ndarray) -> dict:
     """One visualization_msgs/Marker (Jazzy field order), identity pose, no texture or mesh.
-    Returns where its variable fields landed: {'start', 'id', 'alpha', 'points', 'end'}, as
+    Returns where its variable fields landed: {'start', 'id', 'alpha', 'points'}, as
     offsets in ``w``'s stream."""
     w.align(4)
     at = {'start': w.pos}
@@ -49,11 +49,7 @@ def _marker(w: CdrWriter, stamp_ns: int, frame_id: str, ns: str, marker_id: int,
     w.f32s(rgba[3])
     w.time(0)                                 # lifetime: forever (the next DELETEALL clears)
     w.u8(0)                                   # frame_locked
-    w.u32(len(xy))                            # points
-    if len(xy):
-        w.align(8)
-    at['points'] = w.pos
-    w.points_block(xy)
+    at['points'] = w.points(xy)               # points
     w.u32(0)                                  # colors
     w.string('')                              # texture_resource
     w.time(0)                                 # texture: sensor_msgs/CompressedImage
@@ -66,7 +62,6 @@ def _marker(w: CdrWriter, stamp_ns: int, frame_id: str, ns: str, marker_id: int,
     w.string('')                              # mesh_file: filename, data
     w.u32(0)
     w.u8(0)                                   # mesh_use_embedded_materials
-    at['end'] = w.pos
     return at
 
 

@@ -257,13 +257,11 @@ class PredictorNode(Node):
     # ----------------------------------------------------------------- parameters
     @classmethod
     def help_text(cls) -> str:
-        from copad_msgs_py.spin import parameters_help
+        from copad_msgs_py.spin import help_page
         rows = [(p.name, p.default, p.text + (f'; allowed {p.range_text()}' if p.lo is not None
                                               else '') + (' (read-only)' if p.read_only else ''))
                 for p in PARAMETERS]
-        return ('usage: copad-predictor-node [-h] [--ros-args -p NAME:=VALUE ... '
-                '--params-file predictor.yaml]\n\n' + __doc__.strip() + '\n\nparameters:\n'
-                + parameters_help(rows))
+        return help_page('copad-predictor-node', 'predictor.yaml', __doc__, rows)
 
     def _declare_all(self) -> dict:
         """Declare every parameter; a bad value (type, range, not finite, empty) is a
