@@ -9,8 +9,13 @@
 #   3. stage 2: a warm restart from stage 1's best epoch on all train scenes (fresh AdamW, cosine
 #      over STAGE2_EPOCHS from lr 2e-4), the cache prepared by 2 processes first, at most
 #      STAGE2_MIN minutes of training (a checkpoint every epoch; RESUME=1 continues either stage);
-#   4. export the best epoch of stage 2 (safetensors weights + JSON config) and evaluate it
-#      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths).
+#   4. stage 3: a warm restart from stage 2's best epoch on NEW scenes (seeds 24, 25, 26:
+#      STAGE3_SCENES_PER_SEED train scenes each in $DATA3, seed 24 also 100 val scenes that pick
+#      the best epoch), cosine over STAGE3_EPOCHS from lr 2e-4, at most STAGE3_MIN minutes;
+#   5. export the best epoch of stage 3 (safetensors weights + JSON config) and evaluate it
+#      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths, on seed 21's val split).
+# START_STAGE=3 INIT3=CKPT runs stage 3 (and the export) only, from the weights CKPT (the shipped
+# stage-3 run started from the exported fp16 stage-2 checkpoint that way).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
@@ -22,7 +27,15 @@ STAGE1_MIN=${STAGE1_MIN:-100}
 STAGE2_EPOCHS=${STAGE2_EPOCHS:-2}
 STAGE2_MIN=${STAGE2_MIN:-110}
 WORKERS=${WORKERS:-2}
+DATA3=${DATA3:-.data/sim3}
+STAGE3=${STAGE3:-build/train_stage3}
+STAGE3_SCENES_PER_SEED=${STAGE3_SCENES_PER_SEED:-3000}
+STAGE3_EPOCHS=${STAGE3_EPOCHS:-2}
+STAGE3_MIN=${STAGE3_MIN:-100}
+START_STAGE=${START_STAGE:-1}
+INIT3=${INIT3:-$STAGE2/best.pt}
 CONFIG=src/copad_predictor/copad_predictor/config/shipped_compact.yaml
+if [ "$START_STAGE" -le 2 ]; then
 TRAIN_DIR=$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/train/data
 if [ ! -d "$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ]; then
   .venv/bin/copad-sim -o "$DATA" --scenes-train "$SCENES_PER_SEED" --scenes-val "$VAL_SCENES" \
@@ -45,6 +58,27 @@ done
   --init-from "$STAGE1/best.pt" --seed 8 --threads 2 --epochs "$STAGE2_EPOCHS" \
   --time-budget-min "$STAGE2_MIN" --max-val-scenes 100 --cache-dir build/cache_stream \
   --prepare-workers 2 ${RESUME:+--resume}
-.venv/bin/python tools/export_checkpoint.py "$STAGE2/best.pt" \
+fi
+# Stage 3: new scenes (seeds 24-26), warm restart from stage 2.
+TRAIN_DIR3=$DATA3/cooperative-vehicle-infrastructure/vehicle-trajectories/train/data
+if [ ! -d "$DATA3/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ]; then
+  .venv/bin/copad-sim -o "$DATA3" --scenes-train "$STAGE3_SCENES_PER_SEED" --scenes-val 100 \
+    --seed 24 --workers "$WORKERS"
+fi
+for seed_first in 25:20000 26:30000; do
+  seed=${seed_first%:*}; first=${seed_first#*:}
+  if [ ! -f "$TRAIN_DIR3/$first.csv" ]; then
+    .venv/bin/copad-sim -o "$DATA3" --scenes-train "$STAGE3_SCENES_PER_SEED" --scenes-val 0 \
+      --seed "$seed" --first-scene-id "$first" --workers "$WORKERS"
+  fi
+done
+.venv/bin/copad-train --data "$DATA3" --out "$STAGE3" --config "$CONFIG" --set lr=2e-4 \
+  --init-from "$INIT3" --seed 9 --threads 2 --epochs "$STAGE3_EPOCHS" \
+  --time-budget-min "$STAGE3_MIN" --max-val-scenes 100 --cache-dir build/cache_stage3 \
+  --prepare-workers 2 ${RESUME:+--resume}
+.venv/bin/python tools/export_checkpoint.py "$STAGE3/best.pt" \
   src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
+# Seed 21's val split alone (the same scenes as the 300 val scenes of stage 1's data root).
+[ -d "$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ] || \
+  .venv/bin/copad-sim -o "$DATA" --scenes-train 0 --scenes-val "$VAL_SCENES" --seed 21 --workers "$WORKERS"
 DATA="$DATA" bash tools/eval_shipped.sh
