@@ -66,9 +66,12 @@ class CoPAD(nn.Module):
         base = None
         if self.cfg.kinematic_prior:
             cos, sin = torch.cos(frame_heading), torch.sin(frame_heading)
-            vel = agent_frame_velocity(agent_pos, agent_valid, cos, sin,
-                                       self.cfg.prior_fit_steps)                # (B, N, 2)
-            base = constant_velocity_future(vel, self.cfg.future_steps)         # (B, N, F, 2)
+            # The window of the agent frame: the last history_steps (a longer kept history
+            # only feeds the encoder's neighbours).
+            t = self.cfg.history_steps
+            vel, gap = agent_frame_velocity(agent_pos[..., -t:, :], agent_valid[..., -t:], cos,
+                                            sin, self.cfg.prior_fit_steps)      # (B, N, 2)
+            base = constant_velocity_future(vel, self.cfg.future_steps, gap)    # (B, N, F, 2)
         return self.decoder(m, base)
 
     def forward(self, batch: Batch, active: torch.Tensor | None = None
