@@ -10,13 +10,12 @@ when any scene has an error. ``info`` prints the agents per view, the duration a
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 
 import numpy as np
 from tqdm import tqdm
 
-from .errors import LOGGER, DatasetError, RepairReport
+from .errors import DatasetError, RepairReport, repairs_summarised
 from .layout import list_scenes
 from .reader import read_scene
 from .scene import STEP_S
@@ -48,11 +47,7 @@ def _check(args) -> int:
         return 1
     total = RepairReport()
     failed: list[tuple[str, DatasetError]] = []
-    # Repairs are summarised at the end; per-file warnings would drown the progress bar.
-    old_level = LOGGER.level
-    if not args.verbose:
-        LOGGER.setLevel(logging.ERROR)
-    try:
+    with repairs_summarised(args.verbose):
         for sid in tqdm(scenes, desc=f'check {args.split}', unit='scene', file=sys.stderr):
             rep = RepairReport()
             try:
@@ -61,8 +56,6 @@ def _check(args) -> int:
                 failed.append((sid, e))
                 tqdm.write(f'scene {sid}: {e}', file=sys.stdout)
             total.merge(rep)
-    finally:
-        LOGGER.setLevel(old_level)
     print(f'{len(scenes)} scenes checked, {len(failed)} with errors')
     print(f'repairs: {total.summary()}')
     return 1 if failed else 0
@@ -70,12 +63,8 @@ def _check(args) -> int:
 
 def _info(args) -> int:
     rep = RepairReport()
-    old_level = LOGGER.level
-    LOGGER.setLevel(logging.ERROR)  # repairs are summarised below
-    try:
+    with repairs_summarised():                 # summarised below
         scene = read_scene(args.root, args.split, args.scene_id, report=rep)
-    finally:
-        LOGGER.setLevel(old_level)
     grid = scene.timestamps()
     print(f'scene {scene.scene_id} ({scene.split}), city {scene.city}, '
           f'intersection {scene.intersect_id}')

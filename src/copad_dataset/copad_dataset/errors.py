@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
+from contextlib import contextmanager
 from os import PathLike
 
 #: The logger every repair is reported on (as a warning).
@@ -104,3 +105,17 @@ class RepairReport:
 
     def __repr__(self) -> str:
         return f'RepairReport({self.summary()})'
+
+
+@contextmanager
+def repairs_summarised(verbose: bool = False):
+    """While tools read many files: no per-file repair warning (unless ``verbose``); the tool
+    prints its :meth:`RepairReport.summary` at the end instead. One warning per file (e.g. the
+    heading flips of every roadside file) would drown the progress bar and the errors."""
+    old = LOGGER.level
+    if not verbose:
+        LOGGER.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        LOGGER.setLevel(old)

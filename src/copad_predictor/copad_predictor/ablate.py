@@ -83,7 +83,7 @@ def accounting(results: list[dict]) -> str:
 def run_row(name, overrides, paper, args, base: CoPADConfig) -> dict:
     from .checkpoint import load_model
     from .data.batch import collate
-    from .data.dataset import SceneDataset
+    from .data.dataset import SceneDataset, report_repairs
     from .evaluate import eval_config, evaluate_model, scenes_for_truth
     from .model import count_parameters
     from .train import parser as train_parser, train
@@ -101,6 +101,8 @@ def run_row(name, overrides, paper, args, base: CoPADConfig) -> dict:
             targv += ['--' + flag.replace('_', '-'), str(v)]
     if args.threads:
         targv += ['--threads', str(args.threads)]
+    if args.verbose:
+        targv.append('--verbose')
     t0 = time.monotonic()
     train(train_parser().parse_args(targv))
     train_s = time.monotonic() - t0
@@ -115,6 +117,7 @@ def run_row(name, overrides, paper, args, base: CoPADConfig) -> dict:
     ds = SceneDataset(args.data, 'val', ecfg, cache_dir=args.cache_dir, scene_ids=ids)
     loader = torch.utils.data.DataLoader(ds, batch_size=cfg.batch_size, collate_fn=collate)
     res = evaluate_model(model, loader, ecfg, device, baseline=True, truth=args.truth)
+    report_repairs([ds], args.verbose)
     return {'row': name, 'overrides': overrides, 'config': cfg.to_dict(), 'paper': paper,
             'params': count_parameters(model), 'metrics': res['model'],
             'constant_velocity': res['constant_velocity'], 'ground_truth': res['ground_truth'],
@@ -141,7 +144,10 @@ def main(argv=None) -> int:
     ap.add_argument('--truth', choices=('vehicle-side', 'ground-truth'), default='vehicle-side',
                     help='the future the rows are scored against (as copad-eval)')
     ap.add_argument('--force', action='store_true', help='retrain rows that have a result')
+    ap.add_argument('--verbose', action='store_true',
+                    help='log every repair of the input files (default: one summary line)')
     args = ap.parse_args(argv)
+    from copad_dataset.errors import repairs_summarised
 
     base = CoPADConfig.load_yaml(args.config) if args.config else CoPADConfig()
     if args.set:
@@ -161,7 +167,8 @@ def main(argv=None) -> int:
             results.append(json.loads(done.read_text()))
         else:
             try:
-                res = run_row(name, overrides, paper, args, base)
+                with repairs_summarised(args.verbose):
+                    res = run_row(name, overrides, paper, args, base)
                 done.write_text(json.dumps(res, indent=2))
             except Exception as e:          # keep the other rows going; report the failure
                 res = {'row': name, 'overrides': overrides, 'paper': paper,

@@ -397,12 +397,23 @@ def main(argv=None) -> int:
                                         '~/.cache/copad_predictor/samples)')
     ap.add_argument('--no-cache', action='store_true')
     ap.add_argument('--threads', type=int, default=0, help='torch CPU threads (0 = default)')
+    ap.add_argument('--verbose', action='store_true',
+                    help='log every repair of the input files (default: one summary line)')
     args = ap.parse_args(argv)
+    from copad_dataset.errors import DatasetError, repairs_summarised
+    try:
+        with repairs_summarised(args.verbose):
+            return _evaluate_cli(args)
+    except DatasetError as exc:          # the file, line and reason, without a traceback
+        print(f'copad-eval: {exc}', file=sys.stderr)
+        return 2
 
+
+def _evaluate_cli(args) -> int:
     from copad_dataset.layout import list_scenes
 
     from .checkpoint import load_model
-    from .data.dataset import SceneDataset
+    from .data.dataset import SceneDataset, report_repairs
     if args.threads:
         torch.set_num_threads(args.threads)
     device = 'cuda' if torch.cuda.is_available() else 'cpu'
@@ -447,6 +458,7 @@ def main(argv=None) -> int:
         result['reliability_plot'] = str(png)
     table = markdown_table(result, f'{Path(args.checkpoint).name} on {args.split}')
     print(table)
+    report_repairs([ds], args.verbose)
     if args.json:
         write_json(args.json, result)
     if args.markdown:

@@ -18,6 +18,7 @@ CPU, NCCL on CUDA, a DistributedSampler per rank, validation sums all-reduced, o
 from __future__ import annotations
 
 import argparse
+import logging
 import csv
 import math
 import os
@@ -80,23 +81,29 @@ def setup_distributed():
 _PREPARE: dict = {}
 
 
-def _prepare_init(specs) -> None:
+def _prepare_init(specs, verbose: bool = False) -> None:
     from .data.dataset import SceneDataset
+    if not verbose:
+        from copad_dataset.errors import LOGGER
+        LOGGER.setLevel(logging.ERROR)        # summarised by the main process
     for name, (root, split, cfg, cache_dir, ids) in specs.items():
         _PREPARE[name] = SceneDataset(root, split, cfg, cache_dir=cache_dir, scene_ids=ids)
 
 
-def _prepare_one(job) -> bool:
+def _prepare_one(job) -> tuple[bool, dict]:
+    from copad_dataset.errors import RepairReport
     name, i = job
     ds = _PREPARE[name]
     before = ds.stats['misses']
+    ds.repairs = RepairReport(log=False)
     ds[i]
-    return ds.stats['misses'] > before
+    return ds.stats['misses'] > before, dict(ds.repairs.counts)
 
 
-def prepare_cache(datasets, workers: int) -> int:
+def prepare_cache(datasets, workers: int, verbose: bool = False) -> int:
     """Fill the preprocessing cache of ``datasets`` (SceneDatasets) with ``workers`` processes:
-    each scene is read, fused and turned into a sample once (the cache writes are atomic).
+    each scene is read, fused and turned into a sample once (the cache writes are atomic); the
+    workers' repairs are added to ``datasets[0].repairs`` (logged per file with ``verbose``).
     Returns the number of scenes preprocessed (the others were cached already)."""
     import multiprocessing as mp
     from tqdm import tqdm
@@ -104,10 +111,12 @@ def prepare_cache(datasets, workers: int) -> int:
              for k, ds in enumerate(datasets)}
     jobs = [(k, i) for k, ds in enumerate(datasets) for i in range(len(ds))]
     with mp.get_context('spawn').Pool(workers, initializer=_prepare_init,
-                                      initargs=(specs,)) as pool:
+                                      initargs=(specs, verbose)) as pool:
         done = list(tqdm(pool.imap_unordered(_prepare_one, jobs, chunksize=16), total=len(jobs),
                          desc='preparing cache', unit='scene', file=sys.stderr, mininterval=2.0))
-    return int(sum(done))
+    for _, counts in done:
+        datasets[0].repairs.counts.update(counts)
+    return int(sum(miss for miss, _ in done))
 
 
 def build_config(args, resume_ckpt: dict | None) -> CoPADConfig:
@@ -148,7 +157,7 @@ def train(args) -> dict:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
 
-    from .data.dataset import SceneDataset, has_split
+    from .data.dataset import SceneDataset, has_split, report_repairs
     cache = False if args.no_cache else args.cache_dir
     train_ds = SceneDataset(args.data, 'train', cfg, cache_dir=cache,
                             max_scenes=args.max_train_scenes)
@@ -158,8 +167,10 @@ def train(args) -> dict:
     if not len(train_ds):
         raise SystemExit(f'no training scenes under {args.data}')
     if args.prepare_workers and cache is not False and is_main:
-        n = prepare_cache([d for d in (train_ds, val_ds) if d is not None], args.prepare_workers)
+        n = prepare_cache([d for d in (train_ds, val_ds) if d is not None], args.prepare_workers,
+                          args.verbose)
         print(f'cache prepared: {n} scenes preprocessed, the rest were cached', file=sys.stderr)
+        report_repairs([train_ds, val_ds], args.verbose)
     sampler = DistributedSampler(train_ds, num_replicas=world, rank=rank, shuffle=True,
                                  seed=args.seed, drop_last=False)
 
@@ -291,6 +302,8 @@ def train(args) -> dict:
                            for k, v in row.items()), file=sys.stderr)
     if world > 1:
         dist.barrier()
+    if is_main:
+        report_repairs([train_ds, val_ds], args.verbose)
     return {'history': history, 'config': cfg, 'stopped': stopped, 'out': str(out)}
 
 
@@ -329,14 +342,21 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument('--prepare-workers', type=int, default=0, metavar='P',
                     help='fill the preprocessing cache with P processes before training '
                          '(default 0: each scene is preprocessed when epoch 1 first reads it)')
+    ap.add_argument('--verbose', action='store_true',
+                    help='log every repair of the input files (default: one summary line)')
     ap.add_argument('--threads', type=int, default=0, help='torch CPU threads (0 = default)')
     return ap
 
 
 def main(argv=None) -> int:
+    from copad_dataset.errors import DatasetError, repairs_summarised
     args = parser().parse_args(argv)
     try:
-        train(args)
+        with repairs_summarised(args.verbose):
+            train(args)
+    except DatasetError as exc:          # the file, line and reason, without a traceback
+        print(f'copad-train: {exc}', file=sys.stderr)
+        return 2
     finally:
         if dist.is_initialized():
             dist.destroy_process_group()

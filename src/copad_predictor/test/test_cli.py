@@ -190,3 +190,47 @@ def test_bench_functions_tiny():
     assert pre['kf']['mean_ms'] > 0
     thr = bench.bench_train_throughput(cfg, scenes=4, batch_size=2, steps=2, threads=1)
     assert thr['scenes_per_s'] > 0
+
+
+def test_repairs_are_one_summary_line_and_a_bad_cell_one_error_line(dataset, tmp_path, capsys,
+                                                                    caplog):
+    """copad-eval / copad-train: the repairs of all input files are one line at the end (each
+    file's own warning only with --verbose); an unreadable cell or a missing split is one line
+    naming the file (and line, column), exit code 2, no traceback."""
+    import logging
+    import shutil
+    from copad_predictor.evaluate import main as eval_main
+    from copad_predictor.train import main
+    root, cfg = dataset
+    run = tmp_path / 'run'
+    assert main(['--data', str(root), '--out', str(run), '--config', str(cfg), '--epochs', '1',
+                 '--no-cache']) == 0
+    data = tmp_path / 'data'
+    shutil.copytree(root, data)
+    csv_path = sorted((data / 'cooperative-vehicle-infrastructure' / 'vehicle-trajectories' /
+                       'val' / 'data').glob('*.csv'))[0]
+    lines = csv_path.read_text().splitlines(keepends=True)
+    csv_path.write_text(''.join(lines[:2] + lines[1:2] + lines[2:]))   # one identical duplicate
+    ckpt = str(run / 'best.pt')
+    caplog.set_level(logging.WARNING, logger='copad_dataset')
+    capsys.readouterr()
+    assert eval_main(['--data', str(data), '--checkpoint', ckpt, '--no-cache']) == 0
+    err = capsys.readouterr().err
+    summary = [x for x in err.splitlines() if x.startswith('input files repaired while')]
+    assert len(summary) == 1 and 'duplicate_row=1,' in summary[0] and '(--verbose' in summary[0]
+    assert not [r for r in caplog.records if 'repaired' in r.getMessage()]
+    assert eval_main(['--data', str(data), '--checkpoint', ckpt, '--no-cache', '--verbose']) == 0
+    logged = [r.getMessage() for r in caplog.records if 'duplicate_row' in r.getMessage()]
+    assert len(logged) == 1 and logged[0].startswith(f'{csv_path}: repaired 1 x duplicate_row')
+
+    lines[3] = lines[3].replace(lines[3].split(',')[1], 'notanumber', 1)
+    csv_path.write_text(''.join(lines))
+    capsys.readouterr()
+    assert eval_main(['--data', str(data), '--checkpoint', ckpt, '--no-cache']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"copad-eval: {csv_path}:4: column 'timestamp': not a number: "
+                       "'notanumber'") and 'Traceback' not in ''.join(err)
+    shutil.rmtree(data / 'cooperative-vehicle-infrastructure' / 'vehicle-trajectories' / 'train')
+    assert main(['--data', str(data), '--out', str(tmp_path / 'run2'), '--no-cache']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith('copad-train: ') and "split 'train'" in err[-1]

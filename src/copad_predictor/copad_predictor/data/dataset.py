@@ -1,9 +1,11 @@
 """torch Datasets of preprocessed scenes (read with copad_dataset, cached on disk)."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import torch
+from copad_dataset.errors import RepairReport
 from torch.utils.data import Dataset
 
 from ..config import CoPADConfig
@@ -28,13 +30,15 @@ class SceneDataset(Dataset):
         self.cache = None if cache_dir is False else SampleCache(
             default_cache_dir() if cache_dir in (None, True) else cache_dir)
         self.stats = {'hits': 0, 'misses': 0}
+        #: Repairs of the files this process read (cache misses), for the tools' summary line.
+        self.repairs = RepairReport(log=False)
 
     def __len__(self) -> int:
         return len(self.scene_ids)
 
     def load_scene(self, scene_id: str):
         from copad_dataset.reader import read_scene
-        return read_scene(self.root, self.split, scene_id)
+        return read_scene(self.root, self.split, scene_id, report=self.repairs)
 
     def __getitem__(self, i: int) -> dict:
         sid = self.scene_ids[i]
@@ -50,6 +54,18 @@ class SceneDataset(Dataset):
         if self.cache is not None:
             self.cache.put(key, sample, sid)
         return sample
+
+
+def report_repairs(datasets, verbose: bool) -> None:
+    """One line: the repairs of the input files read since the last report (then cleared)."""
+    total = RepairReport(log=False)
+    for ds in datasets:
+        if ds is not None:
+            total.merge(ds.repairs)
+            ds.repairs = RepairReport(log=False)
+    if total:
+        hint = '' if verbose else ' (--verbose logs each file)'
+        print(f'input files repaired while reading: {total.summary()}{hint}', file=sys.stderr)
 
 
 class SampleListDataset(Dataset):
