@@ -35,19 +35,26 @@ STAGE3_MIN=${STAGE3_MIN:-100}
 START_STAGE=${START_STAGE:-1}
 INIT3=${INIT3:-$STAGE2/best.pt}
 CONFIG=src/copad_predictor/copad_predictor/config/shipped_compact.yaml
-if [ "$START_STAGE" -le 2 ]; then
-TRAIN_DIR=$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/train/data
-if [ ! -d "$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ]; then
-  .venv/bin/copad-sim -o "$DATA" --scenes-train "$SCENES_PER_SEED" --scenes-val "$VAL_SCENES" \
-    --seed 21 --workers "$WORKERS"
-fi
-for seed_first in 22:20000 23:30000; do
-  seed=${seed_first%:*}; first=${seed_first#*:}
-  if [ ! -f "$TRAIN_DIR/$first.csv" ]; then
-    .venv/bin/copad-sim -o "$DATA" --scenes-train "$SCENES_PER_SEED" --scenes-val 0 \
-      --seed "$seed" --first-scene-id "$first" --workers "$WORKERS"
+# scenes ROOT PER_SEED VAL SEED1 SEED2 SEED3: SEED1 = PER_SEED train + VAL val scenes (ids from
+# 10000), SEED2 and SEED3 = PER_SEED train scenes each (ids from 20000 and 30000); what exists
+# is kept (a re-run continues).
+scenes() {
+  local root=$1 n=$2 val=$3 first=20000
+  local train_dir=$root/cooperative-vehicle-infrastructure/vehicle-trajectories/train/data
+  if [ ! -d "$root/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ]; then
+    .venv/bin/copad-sim -o "$root" --scenes-train "$n" --scenes-val "$val" --seed "$4" \
+      --workers "$WORKERS"
   fi
-done
+  for seed in "$5" "$6"; do
+    if [ ! -f "$train_dir/$first.csv" ]; then
+      .venv/bin/copad-sim -o "$root" --scenes-train "$n" --scenes-val 0 --seed "$seed" \
+        --first-scene-id "$first" --workers "$WORKERS"
+    fi
+    first=$((first + 10000))
+  done
+}
+if [ "$START_STAGE" -le 2 ]; then
+scenes "$DATA" "$SCENES_PER_SEED" "$VAL_SCENES" 21 22 23
 # Stage 1: seed 21's train scenes are the first SCENES_PER_SEED ids.
 .venv/bin/copad-train --data "$DATA" --out "$STAGE1" --config "$CONFIG" \
   --seed 7 --threads 2 --epochs 5 --stop-after-epoch 4 --time-budget-min "$STAGE1_MIN" \
@@ -60,18 +67,7 @@ done
   --prepare-workers 2 ${RESUME:+--resume}
 fi
 # Stage 3: new scenes (seeds 24-26), warm restart from stage 2.
-TRAIN_DIR3=$DATA3/cooperative-vehicle-infrastructure/vehicle-trajectories/train/data
-if [ ! -d "$DATA3/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ]; then
-  .venv/bin/copad-sim -o "$DATA3" --scenes-train "$STAGE3_SCENES_PER_SEED" --scenes-val 100 \
-    --seed 24 --workers "$WORKERS"
-fi
-for seed_first in 25:20000 26:30000; do
-  seed=${seed_first%:*}; first=${seed_first#*:}
-  if [ ! -f "$TRAIN_DIR3/$first.csv" ]; then
-    .venv/bin/copad-sim -o "$DATA3" --scenes-train "$STAGE3_SCENES_PER_SEED" --scenes-val 0 \
-      --seed "$seed" --first-scene-id "$first" --workers "$WORKERS"
-  fi
-done
+scenes "$DATA3" "$STAGE3_SCENES_PER_SEED" 100 24 25 26
 .venv/bin/copad-train --data "$DATA3" --out "$STAGE3" --config "$CONFIG" --set lr=2e-4 \
   --init-from "$INIT3" --seed 9 --threads 2 --epochs "$STAGE3_EPOCHS" \
   --time-budget-min "$STAGE3_MIN" --max-val-scenes 100 --cache-dir build/cache_stage3 \
