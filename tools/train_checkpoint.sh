@@ -74,7 +74,9 @@ scenes "$DATA3" "$STAGE3_SCENES_PER_SEED" 100 24 25 26
   --prepare-workers 2 ${RESUME:+--resume}
 .venv/bin/python tools/export_checkpoint.py "$STAGE3/best.pt" \
   src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
-# Seed 21's val split alone (the same scenes as the 300 val scenes of stage 1's data root).
+# Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
+# as the val split made together with the train scenes (other targets, other constant-velocity
+# errors); the model card says which split each figure is from.
 [ -d "$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ] || \
   .venv/bin/copad-sim -o "$DATA" --scenes-train 0 --scenes-val "$VAL_SCENES" --seed 21 --workers "$WORKERS"
 DATA="$DATA" bash tools/eval_shipped.sh
