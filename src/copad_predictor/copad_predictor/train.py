@@ -18,8 +18,8 @@ CPU, NCCL on CUDA, a DistributedSampler per rank, validation sums all-reduced, o
 from __future__ import annotations
 
 import argparse
-import logging
 import csv
+import logging
 import math
 import os
 import sys
@@ -28,6 +28,7 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
+from copad_dataset.errors import LOGGER, RepairReport
 from torch.utils.data import DataLoader, Sampler
 from torch.utils.data.distributed import DistributedSampler
 
@@ -84,14 +85,12 @@ _PREPARE: dict = {}
 def _prepare_init(specs, verbose: bool = False) -> None:
     from .data.dataset import SceneDataset
     if not verbose:
-        from copad_dataset.errors import LOGGER
         LOGGER.setLevel(logging.ERROR)        # summarised by the main process
     for name, (root, split, cfg, cache_dir, ids) in specs.items():
         _PREPARE[name] = SceneDataset(root, split, cfg, cache_dir=cache_dir, scene_ids=ids)
 
 
 def _prepare_one(job) -> tuple[bool, dict]:
-    from copad_dataset.errors import RepairReport
     name, i = job
     ds = _PREPARE[name]
     before = ds.stats['misses']
