@@ -90,13 +90,13 @@ def _prepare_init(specs, verbose: bool = False) -> None:
         _PREPARE[name] = SceneDataset(root, split, cfg, cache_dir=cache_dir, scene_ids=ids)
 
 
-def _prepare_one(job) -> tuple[bool, dict]:
+def _prepare_one(job) -> tuple[bool, RepairReport]:
     name, i = job
     ds = _PREPARE[name]
     before = ds.stats['misses']
     ds.repairs = RepairReport(log=False)
     ds[i]
-    return ds.stats['misses'] > before, dict(ds.repairs.counts)
+    return ds.stats['misses'] > before, ds.repairs
 
 
 def prepare_cache(datasets, workers: int, verbose: bool = False) -> int:
@@ -113,8 +113,8 @@ def prepare_cache(datasets, workers: int, verbose: bool = False) -> int:
                                       initargs=(specs, verbose)) as pool:
         done = list(tqdm(pool.imap_unordered(_prepare_one, jobs, chunksize=16), total=len(jobs),
                          desc='preparing cache', unit='scene', file=sys.stderr, mininterval=2.0))
-    for _, counts in done:
-        datasets[0].repairs.counts.update(counts)
+    for _, repairs in done:
+        datasets[0].repairs.merge(repairs)
     return int(sum(miss for miss, _ in done))
 
 
