@@ -460,3 +460,40 @@ def test_streaming_parameter_and_forecaster_stats_hook(ros_isolation, monkeypatc
         assert keys['inference'] == 'constant_velocity'
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_diagnostics_say_where_a_frame_s_time_goes(ros_isolation):
+    """queue (received -> worker) + work (model, checks, serialization, publish) = latency,
+    per frame; /diagnostics reports their p50s over recent frames."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from copad_msgs_py.convert import track_array_to_arrays
+    from copad_predictor.node import PredictorNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_isolation.domain_id)
+    node = PredictorNode(context=ctx, parameter_overrides=[Parameter('checkpoint', value='none')])
+    published = []
+    try:
+        node.diag.publish = published.append
+        node._publish_diagnostics()
+        keys = {kv.key: kv.value for kv in published[-1][0].values}
+        assert keys['queue_p50_ms'] == 'nan' and keys['work_p50_ms'] == 'nan'
+        frames = [track_array_to_arrays(m, strict=False)
+                  for m in straight_line_frames(4, [1, 2, 3], source=3)]
+        for a in frames:
+            # received 30 ms before it reaches the node: the wait shows up as queue time
+            node._on_arrays(a, time.monotonic_ns() - 30_000_000)
+            assert wait_until(lambda: not node._pending, 10)
+            time.sleep(0.05)
+        assert wait_until(lambda: node.counts['predicted'] == 4, 10), node.counts
+        node._publish_diagnostics()
+        keys = {kv.key: float(kv.value) for kv in published[-1][0].values
+                if kv.key.endswith('_ms')}
+        assert keys['queue_p50_ms'] >= 30.0
+        assert 0.0 < keys['work_p50_ms'] <= keys['work_p99_ms']
+        assert abs(keys['queue_p50_ms'] + keys['work_p50_ms'] - keys['latency_p50_ms']) < 5.0
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

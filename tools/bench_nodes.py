@@ -286,6 +286,9 @@ class Probe:
             self.predictor_latency: list[float] = []    # fused frame -> prediction, ms
             self.latency: list[float] = []              # ms
             self.pred_agents: list[int] = []
+            # per predicted frame: (stamp ns, vehicle -> prediction ms, fused -> prediction ms
+            # or None), in arrival order: which frames make the tail (JSON ``per_frame``)
+            self.per_frame: list[tuple] = []
             self.matched_agents: list[int] = []         # of predictions matched to a frame
             self.predictions = 0
             self.unmatched = 0
@@ -327,6 +330,9 @@ class Probe:
             f = self.fused.get(stamp)
             if f is not None:
                 self.predictor_latency.append((t - f) / 1e6)
+            if v is not None:
+                self.per_frame.append((stamp, (t - v) / 1e6,
+                                       None if f is None else (t - f) / 1e6))
 
     def _on_diag(self, msg) -> None:
         from copad_msgs_py.diagnostics import values_of
@@ -360,6 +366,17 @@ def _int(values: dict, key: str) -> int:
         return int(float(values.get(key, 0)))
     except (TypeError, ValueError):
         return 0
+
+
+def _float(values: dict, key: str) -> float:
+    try:
+        return float(values.get(key, math.nan))
+    except (TypeError, ValueError):
+        return math.nan
+
+
+#: The predictor's own timing of its last 100 predicted frames (/diagnostics, ms).
+INNODE_KEYS = ('queue_p50_ms', 'work_p50_ms', 'work_p99_ms', 'model_p50_ms', 'model_p99_ms')
 
 
 def _pcts(xs) -> dict:
@@ -460,7 +477,7 @@ class NodeBench:
                 'frames': _int(pv, 'frames'), 'rate_limited': _int(fv, 'rate_limited'),
                 'fused_frames': _int(fv, 'fused_frames'), 'model_failures':
                 _int(pv, 'model_failures'), 'dropped_messages': _int(fv, 'dropped_messages')
-                + _int(pv, 'dropped_messages')}
+                + _int(pv, 'dropped_messages'), **{k: _float(pv, k) for k in INNODE_KEYS}}
 
     def _player(self, name: str, bag: Path, rate: float, *, loop=False, duration=None):
         argv = ['copad-bag', 'play', str(bag), '--rate', f'{rate:g}',
@@ -527,10 +544,11 @@ class NodeBench:
         wall = w1 - w0
         after = self._counters(time.monotonic_ns())     # a report sent after the replay
         self._alive_check()
-        d = {k: after[k] - before[k] for k in after}
+        d = {k: after[k] - before[k] for k in after if k not in INNODE_KEYS}
         with self.probe.lock:
             lat, fl = list(self.probe.latency), list(self.probe.fused_latency)
             pl = list(self.probe.predictor_latency)
+            per_frame = list(self.probe.per_frame)
             agents = [a for a in self.probe.matched_agents if a > 0]
             res = {'rate': rate, 'bag_seconds': bag_s, 'vehicle_frames': self.probe.vehicle_count,
                    'predictions': self.probe.predictions, 'unmatched_predictions':
@@ -540,6 +558,8 @@ class NodeBench:
         res['latency_all_frames'] = all_frames_pcts(lat, res['vehicle_frames'])
         res['fused_latency'] = _pcts(fl)
         res['predictor_latency'] = _pcts(pl)
+        res['per_frame'] = [{'stamp_ns': st, 'latency_ms': a, 'predictor_ms': b}
+                            for st, a, b in per_frame]
         rss1 = self.rss_mb()
         res['rss_mb'] = {k: {'before': rss0[k], 'after': rss1[k]} for k in rss0}
         res['agents_per_prediction_mean'] = float(np.mean(agents)) if agents else 0.0
@@ -550,6 +570,8 @@ class NodeBench:
         res.update({k: d[k] for k in ('skipped', 'rate_limited', 'model_failures',
                                       'dropped_messages')})
         res['predictor_frames'] = d['frames']
+        # the last 100 predicted frames of this replay (the node's rolling window)
+        res['in_node'] = {k: after[k] for k in INNODE_KEYS}
         return res
 
     def soak(self, bag: Path, minutes: float, label: str = 'soak') -> dict:
@@ -800,6 +822,13 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
             out.append((f'{n} agents 1x: predictor stage p50 / p99',
                         f'{_f(pl["p50_ms"])} / {_f(pl["p99_ms"])} ms',
                         '/v2x/fused/tracks -> /v2x/predictions (predicted frames)'))
+        if 'in_node' in r:
+            t = r['in_node']
+            out.append((f'{n} agents 1x: in the predictor p50: queue / work / model',
+                        f'{_f(t["queue_p50_ms"])} / {_f(t["work_p50_ms"])} / '
+                        f'{_f(t["model_p50_ms"])} ms',
+                        f'its /diagnostics, last 100 frames; p99 work / model '
+                        f'{_f(t["work_p99_ms"])} / {_f(t["model_p99_ms"])} ms'))
         cpu = r['cpu_share']
         out.append((f'{n} agents 1x: CPU share fusion / predictor',
                     f'{_f(100 * cpu["fusion"], ".0f")} % / {_f(100 * cpu["predictor"], ".0f")} %',

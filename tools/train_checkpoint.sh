@@ -12,10 +12,13 @@
 #   4. stage 3: a warm restart from stage 2's best epoch on NEW scenes (seeds 24, 25, 26:
 #      STAGE3_SCENES_PER_SEED train scenes each in $DATA3, seed 24 also 100 val scenes that pick
 #      the best epoch), cosine over STAGE3_EPOCHS from lr 2e-4, at most STAGE3_MIN minutes;
-#   5. export the best epoch of stage 3 (safetensors weights + JSON config) and evaluate it
+#   5. stage 4: a warm restart from stage 3's best epoch on the same scenes (stage 3's val curve
+#      was still falling), cosine over STAGE4_EPOCHS from lr 1e-4, at most STAGE4_MIN minutes;
+#   6. export the best epoch of stage 4 (safetensors weights + JSON config) and evaluate it
 #      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths, on seed 21's val split).
-# START_STAGE=3 INIT3=CKPT runs stage 3 (and the export) only, from the weights CKPT (the shipped
-# stage-3 run started from the exported fp16 stage-2 checkpoint that way).
+# START_STAGE=3 INIT3=CKPT runs stages 3 and 4 (and the export) only, from the weights CKPT (the
+# shipped stage-3 run started from the exported fp16 stage-2 checkpoint that way); START_STAGE=4
+# runs stage 4 alone from INIT4 (default stage 3's best.pt).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
@@ -32,8 +35,12 @@ STAGE3=${STAGE3:-build/train_stage3}
 STAGE3_SCENES_PER_SEED=${STAGE3_SCENES_PER_SEED:-3000}
 STAGE3_EPOCHS=${STAGE3_EPOCHS:-2}
 STAGE3_MIN=${STAGE3_MIN:-100}
+STAGE4=${STAGE4:-build/train_stage4}
+STAGE4_EPOCHS=${STAGE4_EPOCHS:-3}
+STAGE4_MIN=${STAGE4_MIN:-100}
 START_STAGE=${START_STAGE:-1}
 INIT3=${INIT3:-$STAGE2/best.pt}
+INIT4=${INIT4:-$STAGE3/best.pt}
 CONFIG=src/copad_predictor/copad_predictor/config/shipped_compact.yaml
 # scenes ROOT PER_SEED VAL SEED1 SEED2 SEED3: SEED1 = PER_SEED train + VAL val scenes (ids from
 # 10000), SEED2 and SEED3 = PER_SEED train scenes each (ids from 20000 and 30000); what exists
@@ -68,11 +75,18 @@ scenes "$DATA" "$SCENES_PER_SEED" "$VAL_SCENES" 21 22 23
 fi
 # Stage 3: new scenes (seeds 24-26), warm restart from stage 2.
 scenes "$DATA3" "$STAGE3_SCENES_PER_SEED" 100 24 25 26
+if [ "$START_STAGE" -le 3 ]; then
 .venv/bin/copad-train --data "$DATA3" --out "$STAGE3" --config "$CONFIG" --set lr=2e-4 \
   --init-from "$INIT3" --seed 9 --threads 2 --epochs "$STAGE3_EPOCHS" \
   --time-budget-min "$STAGE3_MIN" --max-val-scenes 100 --cache-dir build/cache_stage3 \
   --prepare-workers 2 ${RESUME:+--resume}
-.venv/bin/python tools/export_checkpoint.py "$STAGE3/best.pt" \
+fi
+# Stage 4: the same scenes, warm restart from stage 3 at half its starting lr.
+.venv/bin/copad-train --data "$DATA3" --out "$STAGE4" --config "$CONFIG" --set lr=1e-4 \
+  --init-from "$INIT4" --seed 10 --threads 2 --epochs "$STAGE4_EPOCHS" \
+  --time-budget-min "$STAGE4_MIN" --max-val-scenes 100 --cache-dir build/cache_stage3 \
+  --prepare-workers 2 ${RESUME:+--resume}
+.venv/bin/python tools/export_checkpoint.py "$STAGE4/best.pt" \
   src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
 # Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
 # as the val split made together with the train scenes (other targets, other constant-velocity

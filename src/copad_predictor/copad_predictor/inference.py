@@ -21,6 +21,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from copad_msgs_py.stats import LatencyStats
 from copad_predictor.baseline import constant_velocity
 
 #: The checkpoint shipped with the package (see MODEL_CARD.md).
@@ -28,6 +29,8 @@ SHIPPED_CHECKPOINT = Path(__file__).resolve().parent / 'checkpoints' / 'copad_si
 FUTURE_STEPS = 50
 NUM_MODES = 6
 STEP_NS = 100_000_000
+#: Frames the timing percentiles of /diagnostics are taken over (10 s at 10 Hz).
+TIMING_WINDOW = 100
 
 
 @dataclass
@@ -62,6 +65,7 @@ class Forecaster:
         self._lane_vectors: dict | None = None
         self._lights: list[tuple[int, dict]] = []      # (stamp_ns, lights) of recent frames
         self.last_model_ms = float('nan')
+        self.model_times = LatencyStats(TIMING_WINDOW)     # the model step of recent frames
         self.fallbacks = 0
         path = SHIPPED_CHECKPOINT if checkpoint in ('', None) else Path(checkpoint)
         if checkpoint == 'none':
@@ -111,8 +115,10 @@ class Forecaster:
 
     def stats(self) -> dict:
         """Diagnostics values (the node publishes them as KeyValues)."""
+        model = self.model_times.summary_ms()
         out = {'inference': self.mode, 'model_ms': round(self.last_model_ms, 2),
-               'model_fallbacks': self.fallbacks}
+               'model_p50_ms': round(model['p50_ms'], 2),
+               'model_p99_ms': round(model['p99_ms'], 2), 'model_fallbacks': self.fallbacks}
         if self.stream is not None:
             s = self.stream.stats
             out.update({'encoded_steps': s.encoded_steps, 'cache_agents': self.stream.cached_agents,
@@ -171,7 +177,9 @@ class Forecaster:
             try:
                 t0 = time.perf_counter()
                 res = self._model_predict(snap, lanes, lights, active)
-                self.last_model_ms = 1e3 * (time.perf_counter() - t0)
+                dt = time.perf_counter() - t0
+                self.last_model_ms = 1e3 * dt
+                self.model_times.add(dt)
                 return res
             except Exception as exc:  # noqa: BLE001
                 self.fallbacks += 1

@@ -44,7 +44,7 @@ from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
 from copad_predictor.bounded_input import (InputCaps, InputRefused, check_hdmap, check_lights_cdr,
                                            decode_lane_map)
-from copad_predictor.inference import Forecaster
+from copad_predictor.inference import TIMING_WINDOW, Forecaster
 from copad_predictor.live import LivePredictor, check_prediction
 from copad_predictor.markers import encode_prediction_markers
 
@@ -219,6 +219,10 @@ class PredictorNode(Node):
             self._load_map_file(self.map_file)
         self.rate = RateMeter()
         self.latency = LatencyStats()
+        # Where a frame's time goes (recent frames): waiting for the worker (received -> picked
+        # up) and the worker's whole step (model + output checks + serialization + publish).
+        self.queue_time = LatencyStats(TIMING_WINDOW)
+        self.work_time = LatencyStats(TIMING_WINDOW)
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         # Frames waiting for the worker, oldest first: (stamp_ns, receive_monotonic_ns, snapshot
@@ -495,6 +499,7 @@ class PredictorNode(Node):
                     snap = self.live.snapshot()
                 lanes, lights = self.lanes, dict(self.lights)
             self._last_predict = time.monotonic()
+            self.queue_time.add((time.monotonic_ns() - received) / 1e9)
             try:
                 self._predict_and_publish(snap, stamp_ns, received, lanes, lights)
             except Exception as exc:  # noqa: BLE001 - keep serving
@@ -502,6 +507,7 @@ class PredictorNode(Node):
                 self._problem(f'prediction failed: {exc!r}')
 
     def _predict_and_publish(self, snap, stamp_ns, received, lanes, lights) -> None:
+        start = time.monotonic_ns()
         arrays, fallback_reason = self.live.predict(lanes, lights, snapshot=snap)
         if fallback_reason:
             self.counts['model_failures'] += 1
@@ -516,7 +522,9 @@ class PredictorNode(Node):
         # Serialized straight from numpy (copad_msgs_py.cdr): building ~20k Point objects per
         # frame would cost more than the model.
         self.pub.publish(encode_prediction_array(arrays))
-        self.latency.add((time.monotonic_ns() - received) / 1e9)
+        now = time.monotonic_ns()
+        self.latency.add((now - received) / 1e9)
+        self.work_time.add((now - start) / 1e9)
         self.rate.tick()
         self.counts['predicted'] += 1
         if self.markers:
@@ -538,7 +546,7 @@ class PredictorNode(Node):
             self._start_worker()
         with self._lock:
             agents = len(self.history)
-        lat = self.latency.summary_ms()
+        lat, work = self.latency.summary_ms(), self.work_time.summary_ms()
         level = OK
         message = 'ok'
         if self.forecaster.is_fallback:
@@ -548,6 +556,8 @@ class PredictorNode(Node):
             message = message if message != 'ok' else 'no map yet'
         values = dict(model=self.forecaster.name, device=self.device, rate_hz=self.rate.rate(),
                       agents=agents, latency_p50_ms=lat['p50_ms'], latency_p99_ms=lat['p99_ms'],
+                      queue_p50_ms=self.queue_time.summary_ms()['p50_ms'],
+                      work_p50_ms=work['p50_ms'], work_p99_ms=work['p99_ms'],
                       map_lanes=len(self.lanes.lanes) if self.lanes is not None else 0,
                       last_problem=self.last_problem, **self.counts)
         values.update({f'dropped_tracks.{k}': n for k, n in sorted(self.dropped_by_reason.items())})

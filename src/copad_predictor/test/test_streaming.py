@@ -394,3 +394,23 @@ def test_rebuild_column_by_column_equals_the_dense_rebuild(tiny_model):
 
 def stream_valid_steps(stream, steps):
     return sum(len(stream.frame(k)) for k in range(steps))
+
+
+def test_stats_report_the_model_time_of_recent_frames(tiny_model):
+    """``stats()`` (the node's /diagnostics) holds p50 / p99 of the model step over the last
+    ``TIMING_WINDOW`` predicted frames, not only the last frame's time."""
+    from copad_predictor.inference import TIMING_WINDOW
+    model, cfg = tiny_model
+    stream = Stream(11, agents=4, steps=12, gap_rate=0.0, birth_late=False, deaths=False)
+    fc = Forecaster.from_model(model, cfg, streaming=True)
+    live = LivePredictor(fc)
+    assert np.isnan(fc.stats()['model_p50_ms'])                  # nothing predicted yet
+    for k in range(12):
+        live.add_frame(stream.frame(k))
+        live.predict(small_map(), stream.lights[k])
+    s = fc.stats()
+    times = np.asarray(fc.model_times._v) * 1e3
+    assert len(times) == 12 and fc.model_times._v.maxlen == TIMING_WINDOW
+    assert s['model_p50_ms'] == round(float(np.percentile(times, 50)), 2) > 0
+    assert s['model_p99_ms'] >= s['model_p50_ms']
+    assert s['model_ms'] == round(1e3 * fc.model_times._v[-1], 2)
