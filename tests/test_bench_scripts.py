@@ -97,3 +97,18 @@ def test_bench_py_smoke_writes_the_json_schema(tmp_path):
     assert 'live' in model['preprocess'] and 'offline' in model['preprocess']
     md = (tmp_path / 'bench.md').read_text()
     assert 'load average' in md and 'interleaved' in md
+
+
+def test_latency_timeline_plot_from_per_frame_records(tmp_path):
+    bn = _load('bench_nodes')
+    hour = 3600 * 10**9
+    stamps = [k * 10**8 for k in range(30)] + [hour + k * 10**8 for k in range(30)]
+    r = _replay(60, [40.0] * 60, 0)
+    r['per_frame'] = [{'stamp_ns': s, 'latency_ms': 40.0 + (s == hour) * 100.0,
+                       'predictor_ms': None if i == 0 else 35.0} for i, s in enumerate(stamps)]
+    res = {'latency_1x': {'64': r}, 'rates': {'1': r, '3': {**r, 'per_frame': []}}}
+    out = bn.plot_latency_timeline(res, tmp_path / 'timeline.png')
+    assert out == tmp_path / 'timeline.png' and out.stat().st_size > 5000
+    r.pop('per_frame')
+    assert bn.plot_latency_timeline(res, tmp_path / 'none.png') is None
+    assert not (tmp_path / 'none.png').exists()

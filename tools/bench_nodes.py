@@ -776,6 +776,48 @@ def markers_ab(bench: 'NodeBench', bag: Path, duration: float, repeats: int) -> 
 
 
 # ============================================================================ report
+def plot_latency_timeline(res: dict, path: Path) -> Path | None:
+    """Each predicted frame's latency over the replay (one panel per 1x agent count, and the
+    64-agent replays at other rates): vehicle frame -> prediction, and the predictor stage
+    (fused frame -> prediction); a vertical line where the stamps jump (the bag's next scene:
+    the stamp guards hold that frame for one frame period). Shows whether a p99 is a drift, a
+    burst or single frames. None when no replay has per-frame records."""
+    runs = [(f'{n} agents, 1x', r) for n, r in res.get('latency_1x', {}).items()]
+    runs += [(f'{RATE_BAG_AGENTS} agents, {k}x', r) for k, r in res.get('rates', {}).items()
+             if k != '1']
+    runs = [(t, r) for t, r in runs if r.get('per_frame')]
+    if not runs:
+        return None
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(runs), 1, figsize=(9, 2.2 * len(runs) + 0.6), squeeze=False)
+    for ax, (title, r) in zip(axes[:, 0], runs):
+        pf = r['per_frame']
+        stamps = np.array([x['stamp_ns'] for x in pf], dtype=np.int64)
+        # replay time: frame index at 10 Hz (the stamps jump between scenes)
+        t = np.arange(len(pf)) / 10.0
+        lat = np.array([x['latency_ms'] for x in pf], float)
+        pred = np.array([np.nan if x['predictor_ms'] is None else x['predictor_ms'] for x in pf])
+        ax.plot(t, lat, lw=0.8, label='vehicle frame -> prediction')
+        ax.plot(t, pred, lw=0.8, label='predictor stage')
+        for i in np.nonzero(np.abs(np.diff(stamps)) > 10**9)[0]:
+            ax.axvline(t[i + 1], color='0.6', ls=':', lw=0.8)
+        a = r['latency_all_frames']
+        ax.set_title(f'{title}: all-frames p50 / p99 {_f(_ms(a["p50_ms"]))} / '
+                     f'{_f(_ms(a["p99_ms"]))} ms, {a["misses"]} misses of {a["frames"]}',
+                     fontsize=9)
+        ax.set_ylabel('ms')
+        ax.set_ylim(bottom=0)
+    axes[-1, 0].set_xlabel('predicted frame / 10 Hz [s] (dotted: next scene of the bag)')
+    axes[0, 0].legend(fontsize=8, loc='upper right')
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _f(v, fmt='.1f') -> str:
     if v == 'inf' or v == math.inf:
         return 'miss'
@@ -906,8 +948,8 @@ def markdown(title: str, table: list[tuple[str, str, str]]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog='tools/bench_nodes.py', description=__doc__.split('\n\n')[0],
-        epilog='Writes OUT/bench_nodes.json and OUT/bench_nodes.md (tools/bench.py runs this as '
-               'its "nodes" section).', formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog='Writes OUT/bench_nodes.json, OUT/bench_nodes.md and OUT/latency_timeline.png '
+               '(tools/bench.py runs this as its "nodes" section).', formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--out', type=Path, default=ROOT / 'build' / 'bench',
                     help='output folder (default build/bench)')
     ap.add_argument('--data-dir', type=Path, default=None,
@@ -960,6 +1002,9 @@ def main(argv=None) -> int:
     md = markdown('End-to-end nodes', rows(res))
     (a.out / 'bench_nodes.md').write_text(md)
     print(md)
+    fig = plot_latency_timeline(res, a.out / 'latency_timeline.png')
+    if fig:
+        print(f'per-frame latencies: {fig}')
     return 0
 
 
