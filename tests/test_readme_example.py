@@ -13,6 +13,7 @@ def test_copad_predicts_my_vehicle_tracks(ros_isolation, ros_client):
     ros_client.wait_for_subscribers(tracks, timeout=20)
     ros_client.wait_for_publishers('/v2x/predictions', timeout=20)
     ros_client.wait_for_subscriptions('/v2x/fused/tracks', count=2, timeout=20)  # predictor + us
+    ros_client.wait_for_diagnostics('copad_fusion', 'copad_predictor')  # both nodes spinning
 
     publish_frames(tracks, straight_line_frames(30, ids=[1, 2, 3]))
 

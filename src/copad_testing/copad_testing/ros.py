@@ -150,6 +150,21 @@ class RosTestNode:
                          f'no subscriber on {topic}')
         time.sleep(0.2)          # graph discovery leads the publisher-side match a little
 
+    def wait_for_diagnostics(self, *names: str, timeout: float = 20.0) -> None:
+        """Block until ``/diagnostics`` has carried a status of each node named (a status name
+        starting with it, e.g. ``'copad_predictor'``). A node publishes them from a timer, so this
+        says its executor is spinning: a node whose subscriptions are matched (``wait_for_*``)
+        may still be finishing its start-up (loading the model, freezing start-up objects out of
+        the garbage collector) while frames sent to it pile up in its reader queue, and a queue
+        of 10 frames is 1 s of a 10 Hz stream."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        if getattr(self, '_diagnostics', None) is None:
+            self._diagnostics = self.collect('/diagnostics', DiagnosticArray)
+        seen = lambda: {n for n in names for m in self._diagnostics.messages  # noqa: E731
+                        for st in m.status if st.name.startswith(n)}
+        self._wait_until(lambda: len(seen()), len(names), timeout,
+                         f'no /diagnostics status from {", ".join(sorted(set(names) - seen()))}')
+
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5)
@@ -187,4 +202,4 @@ def wait_predictor_ready(ros_client, topics: dict, timeout: float = 20.0) -> Non
     fused tracks and advertised its predictions."""
     ros_client.wait_for_subscribers(topics['pub'], timeout=timeout)
     ros_client.wait_for_publishers('/v2x/predictions', timeout=timeout)
-    time.sleep(0.3)
+    ros_client.wait_for_diagnostics('copad_predictor', timeout=timeout)
