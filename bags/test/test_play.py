@@ -96,7 +96,10 @@ def test_use_sim_time_node_follows_clock(ros_isolation, tiny_bag):
     node = ros_isolation.processes.python('sim', ['-c', SIM_NODE, '--ros-args', '-p',
                                                   'use_sim_time:=true'])
     assert wait_until(lambda: 'ready' in node.output(), 20), node.output()
-    player = _play(ros_isolation, tiny_bag, '--rate', 5, '--wait-for-subscribers', 1,
+    # At 1x (6 s): the 0.3 s tolerance below is then 0.3 s of wall clock too. At 5x it was 60 ms,
+    # and one 0.26 s stall of the listener's executor on the loaded 2-core CI machine (13 frames
+    # handled in one burst, all at the same now()) failed the run.
+    player = _play(ros_isolation, tiny_bag, '--rate', 1, '--wait-for-subscribers', 1,
                    '--topics', T.CLOCK, T.VEHICLE_TRACKS, T.ROADSIDE_TRACKS)
     _finish(player)
     with Bag(tiny_bag) as bag:
@@ -108,8 +111,8 @@ def test_use_sim_time_node_follows_clock(ros_isolation, tiny_bag):
     assert len(rows) >= n_expected - 2
     for topic, latency in ((T.VEHICLE_TRACKS, 0), (T.ROADSIDE_TRACKS, 300_000_000)):
         lag = np.array([r['now'] - r['stamp'] for r in rows if r['topic'] == topic])
-        # /clock ticks every 0.1 s of stamp time (20 ms wall at rate 5): a frame may overtake its
-        # own tick, or a busy executor may take a tick or two before the frame.
+        # /clock ticks every 0.1 s of stamp time: a frame may overtake its own tick, or a busy
+        # executor may take a tick or two before the frame.
         assert abs(np.median(lag) - latency) <= 100_000_000, lag
         assert (np.abs(lag - latency) <= 300_000_000).mean() > 0.95, lag
     second = [r for r in rows if r['stamp'] < s1['stamp_start_ns']]
