@@ -56,11 +56,13 @@ def test_play_delivers_every_message_in_order(ros_isolation, ros_client, tiny_ba
             assert track_array_to_arrays(m).equals(track_array_to_arrays(e))
     clock = [m.clock.sec * 10**9 + m.clock.nanosec for m in got[T.CLOCK].messages]
     assert clock == [m.clock.sec * 10**9 + m.clock.nanosec for _, m in expected[T.CLOCK]]
-    # On schedule: the vehicle frames arrive spread like their bag times / 5.
+    # On schedule: the vehicle frames arrive spread like their bag times / 5. Compared by the
+    # median gap between frames, not the first-to-last span: one stall of the loaded 2-core CI
+    # machine at the start (frames then delivered back to back) shortened the span by 20 %.
     recv = np.array([c.received_ns for c in got[T.VEHICLE_TRACKS].items])
     bag_t = np.array([ts for ts, _ in expected[T.VEHICLE_TRACKS]])
-    span_wall, span_bag = (recv[-1] - recv[0]) / 1e9, (bag_t[-1] - bag_t[0]) / 1e9
-    assert span_wall == pytest.approx(span_bag / 5, rel=0.15), (span_wall, span_bag)
+    gap_wall, gap_bag = np.median(np.diff(recv)) / 1e9, np.median(np.diff(bag_t)) / 1e9
+    assert gap_wall == pytest.approx(gap_bag / 5, rel=0.15), (gap_wall, gap_bag)
     err = (recv - recv[0]) - (bag_t - bag_t[0]) / 5
     assert np.percentile(np.abs(err), 90) < 30e6          # 30 ms, loose for 2 shared cores
 
