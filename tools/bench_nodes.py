@@ -284,7 +284,6 @@ class Probe:
             self.vehicle_count = 0
             self.fused_latency: list[float] = []
             self.predictor_latency: list[float] = []    # fused frame -> prediction, ms
-            self.latency: list[float] = []              # ms
             self.pred_agents: list[int] = []
             # per predicted frame: (stamp ns, vehicle -> prediction ms, fused -> prediction ms
             # or None), in arrival order: which frames make the tail (JSON ``per_frame``)
@@ -293,6 +292,11 @@ class Probe:
             self.predictions = 0
             self.unmatched = 0
             self.models: set[str] = set()
+
+    @property
+    def latency(self) -> list[float]:
+        """Vehicle frame -> prediction [ms] of every matched prediction (hold ``lock``)."""
+        return [lat for _, lat, _ in self.per_frame]
 
     def _recv_ns(self, info) -> int:
         t = int(info.get('received_timestamp', 0) or 0) if isinstance(info, dict) else 0
@@ -321,16 +325,13 @@ class Probe:
             self.predictions += 1
             self.models.add(model)
             self.pred_agents.append(count)
-            v = self.vehicle.get(stamp)
+            v, f = self.vehicle.get(stamp), self.fused.get(stamp)
+            if f is not None:
+                self.predictor_latency.append((t - f) / 1e6)
             if v is None:
                 self.unmatched += 1
             else:
-                self.latency.append((t - v) / 1e6)
                 self.matched_agents.append(count)
-            f = self.fused.get(stamp)
-            if f is not None:
-                self.predictor_latency.append((t - f) / 1e6)
-            if v is not None:
                 self.per_frame.append((stamp, (t - v) / 1e6,
                                        None if f is None else (t - f) / 1e6))
 
@@ -546,7 +547,7 @@ class NodeBench:
         self._alive_check()
         d = {k: after[k] - before[k] for k in after if k not in INNODE_KEYS}
         with self.probe.lock:
-            lat, fl = list(self.probe.latency), list(self.probe.fused_latency)
+            lat, fl = self.probe.latency, list(self.probe.fused_latency)
             pl = list(self.probe.predictor_latency)
             per_frame = list(self.probe.per_frame)
             agents = [a for a in self.probe.matched_agents if a > 0]
@@ -623,9 +624,9 @@ class NodeBench:
                          'slope_second_half_mb_per_min': slope2,
                          'growth_ok': bool(slope < TARGET_SLOPE_MB_MIN)}
         with self.probe.lock:
-            out['latency'] = _pcts(list(self.probe.latency))
-            out['latency_all_frames'] = all_frames_pcts(list(self.probe.latency),
-                                                        self.probe.vehicle_count)
+            lat = self.probe.latency
+            out['latency'] = _pcts(lat)
+            out['latency_all_frames'] = all_frames_pcts(lat, self.probe.vehicle_count)
             out['vehicle_frames'] = self.probe.vehicle_count
             out['predictions'] = self.probe.predictions
         out['skipped'] = after['skipped'] - before['skipped']

@@ -45,6 +45,10 @@ class LatencyStats:
     def add(self, seconds: float) -> None:
         self._v.append(float(seconds))
 
+    def last_ms(self) -> float:
+        """The latest value [ms] (nan if none)."""
+        return 1e3 * self._v[-1] if self._v else float('nan')
+
     def summary_ms(self) -> dict[str, float]:
         if not self._v:
             return {'p50_ms': float('nan'), 'p99_ms': float('nan'), 'max_ms': float('nan')}

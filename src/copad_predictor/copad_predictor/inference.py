@@ -64,7 +64,6 @@ class Forecaster:
         self._lanes_key: tuple | None = None
         self._lane_vectors: dict | None = None
         self._lights: list[tuple[int, dict]] = []      # (stamp_ns, lights) of recent frames
-        self.last_model_ms = float('nan')
         self.model_times = LatencyStats(TIMING_WINDOW)     # the model step of recent frames
         self.fallbacks = 0
         path = SHIPPED_CHECKPOINT if checkpoint in ('', None) else Path(checkpoint)
@@ -116,7 +115,7 @@ class Forecaster:
     def stats(self) -> dict:
         """Diagnostics values (the node publishes them as KeyValues)."""
         model = self.model_times.summary_ms()
-        out = {'inference': self.mode, 'model_ms': round(self.last_model_ms, 2),
+        out = {'inference': self.mode, 'model_ms': round(self.model_times.last_ms(), 2),
                'model_p50_ms': round(model['p50_ms'], 2),
                'model_p99_ms': round(model['p99_ms'], 2), 'model_fallbacks': self.fallbacks}
         if self.stream is not None:
@@ -177,9 +176,7 @@ class Forecaster:
             try:
                 t0 = time.perf_counter()
                 res = self._model_predict(snap, lanes, lights, active)
-                dt = time.perf_counter() - t0
-                self.last_model_ms = 1e3 * dt
-                self.model_times.add(dt)
+                self.model_times.add(time.perf_counter() - t0)
                 return res
             except Exception as exc:  # noqa: BLE001
                 self.fallbacks += 1

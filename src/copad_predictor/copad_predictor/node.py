@@ -546,7 +546,8 @@ class PredictorNode(Node):
             self._start_worker()
         with self._lock:
             agents = len(self.history)
-        lat, work = self.latency.summary_ms(), self.work_time.summary_ms()
+        lat, queue, work = (self.latency.summary_ms(), self.queue_time.summary_ms(),
+                            self.work_time.summary_ms())
         level = OK
         message = 'ok'
         if self.forecaster.is_fallback:
@@ -556,7 +557,7 @@ class PredictorNode(Node):
             message = message if message != 'ok' else 'no map yet'
         values = dict(model=self.forecaster.name, device=self.device, rate_hz=self.rate.rate(),
                       agents=agents, latency_p50_ms=lat['p50_ms'], latency_p99_ms=lat['p99_ms'],
-                      queue_p50_ms=self.queue_time.summary_ms()['p50_ms'],
+                      queue_p50_ms=queue['p50_ms'],
                       work_p50_ms=work['p50_ms'], work_p99_ms=work['p99_ms'],
                       map_lanes=len(self.lanes.lanes) if self.lanes is not None else 0,
                       last_problem=self.last_problem, **self.counts)

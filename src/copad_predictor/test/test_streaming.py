@@ -413,4 +413,4 @@ def test_stats_report_the_model_time_of_recent_frames(tiny_model):
     assert len(times) == 12 and fc.model_times._v.maxlen == TIMING_WINDOW
     assert s['model_p50_ms'] == round(float(np.percentile(times, 50)), 2) > 0
     assert s['model_p99_ms'] >= s['model_p50_ms']
-    assert s['model_ms'] == round(1e3 * fc.model_times._v[-1], 2)
+    assert s['model_ms'] == round(fc.model_times.last_ms(), 2) == round(times[-1], 2)
