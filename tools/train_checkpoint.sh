@@ -60,6 +60,15 @@ scenes() {
     first=$((first + 10000))
   done
 }
+# warm_restart DATA OUT INIT LR SEED EPOCHS MINUTES CACHE: copad-train from the weights INIT
+# (fresh AdamW), cosine over EPOCHS from LR, at most MINUTES, the cache prepared by 2 processes
+# first; the best epoch on the first 100 val scenes of DATA is OUT/best.pt.
+warm_restart() {
+  .venv/bin/copad-train --data "$1" --out "$2" --config "$CONFIG" --set lr="$4" \
+    --init-from "$3" --seed "$5" --threads 2 --epochs "$6" \
+    --time-budget-min "$7" --max-val-scenes 100 --cache-dir "$8" \
+    --prepare-workers 2 ${RESUME:+--resume}
+}
 if [ "$START_STAGE" -le 2 ]; then
 scenes "$DATA" "$SCENES_PER_SEED" "$VAL_SCENES" 21 22 23
 # Stage 1: seed 21's train scenes are the first SCENES_PER_SEED ids.
@@ -68,24 +77,16 @@ scenes "$DATA" "$SCENES_PER_SEED" "$VAL_SCENES" 21 22 23
   --max-train-scenes "$SCENES_PER_SEED" --max-val-scenes 100 --cache-dir build/cache_stream \
   ${RESUME:+--resume}
 # Stage 2: every train scene, warm restart from stage 1.
-.venv/bin/copad-train --data "$DATA" --out "$STAGE2" --config "$CONFIG" --set lr=2e-4 \
-  --init-from "$STAGE1/best.pt" --seed 8 --threads 2 --epochs "$STAGE2_EPOCHS" \
-  --time-budget-min "$STAGE2_MIN" --max-val-scenes 100 --cache-dir build/cache_stream \
-  --prepare-workers 2 ${RESUME:+--resume}
+warm_restart "$DATA" "$STAGE2" "$STAGE1/best.pt" 2e-4 8 "$STAGE2_EPOCHS" "$STAGE2_MIN" \
+  build/cache_stream
 fi
 # Stage 3: new scenes (seeds 24-26), warm restart from stage 2.
 scenes "$DATA3" "$STAGE3_SCENES_PER_SEED" 100 24 25 26
 if [ "$START_STAGE" -le 3 ]; then
-.venv/bin/copad-train --data "$DATA3" --out "$STAGE3" --config "$CONFIG" --set lr=2e-4 \
-  --init-from "$INIT3" --seed 9 --threads 2 --epochs "$STAGE3_EPOCHS" \
-  --time-budget-min "$STAGE3_MIN" --max-val-scenes 100 --cache-dir build/cache_stage3 \
-  --prepare-workers 2 ${RESUME:+--resume}
+warm_restart "$DATA3" "$STAGE3" "$INIT3" 2e-4 9 "$STAGE3_EPOCHS" "$STAGE3_MIN" build/cache_stage3
 fi
 # Stage 4: the same scenes, warm restart from stage 3 at half its starting lr.
-.venv/bin/copad-train --data "$DATA3" --out "$STAGE4" --config "$CONFIG" --set lr=1e-4 \
-  --init-from "$INIT4" --seed 10 --threads 2 --epochs "$STAGE4_EPOCHS" \
-  --time-budget-min "$STAGE4_MIN" --max-val-scenes 100 --cache-dir build/cache_stage3 \
-  --prepare-workers 2 ${RESUME:+--resume}
+warm_restart "$DATA3" "$STAGE4" "$INIT4" 1e-4 10 "$STAGE4_EPOCHS" "$STAGE4_MIN" build/cache_stage3
 .venv/bin/python tools/export_checkpoint.py "$STAGE4/best.pt" \
   src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
 # Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
