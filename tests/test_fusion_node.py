@@ -240,8 +240,11 @@ def test_parameters_huge_values_and_claimed_lengths(fusion, ros_client):
                        {t.source for t in m.tracks} == {3}, what='fused pairs again')
     _assert_valid_output(got)
     assert node.alive(), node.output()
-    values = fusion['diag'].wait_for(1, timeout=5, predicate=lambda m: any(
-        kv.key == 'reason.too_many_tracks' for s in m.status for kv in s.values))
+    # the 4 MiB map travels (and is refused) on its own subscription: wait for both counts,
+    # not only the track one (CI run of stop 17 read the diagnostics before the map's)
+    fusion['diag'].wait_for(1, timeout=15, predicate=lambda m: {
+        'reason.too_many_tracks', 'reason.bad_map'} <= {
+        kv.key for s in m.status for kv in s.values})
     values = diag_values(fusion['diag'])
     assert int(values['reason.position_out_of_range']) >= 8
     assert int(values['reason.velocity_out_of_range']) + int(values['reason.overspeed']) >= 8
