@@ -27,6 +27,13 @@ class ConfigMismatchError(ValueError):
         self.fields = list(fields_)
 
 
+#: Fields added after checkpoints were stored that change only how a model is trained, never
+#: what a stored model computes, with the value that reproduces the training before they
+#: existed: a stored config without one of them has that value (any other missing field is an
+#: error, ``CoPADConfig.from_dict``).
+ADDED_TRAINING_FIELDS: dict[str, Any] = {'best_mode_by': 'path'}
+
+
 @dataclass
 class CoPADConfig:
     # ------------------------------------------------------------------ problem size (fixed)
@@ -76,7 +83,11 @@ class CoPADConfig:
     prior_fit_steps: int = 10        # history steps of the prior's velocity fit
 
     # ------------------------------------------------------------------ loss
-    cls_target: str = 'soft'         # 'soft' (HiVT softmax(-L2/valid_steps)) | 'hard' (CE best mode)
+    cls_target: str = 'soft'         # 'soft' (softmax(-mode distance), HiVT) | 'hard' (CE best mode)
+    #: Which mode is the winner k* (and the distance of the soft target): 'path' = mean L2 over
+    #: the valid future steps (HiVT), 'endpoint' = L2 at the last valid future step (LaneGCN;
+    #: the minFDE / miss-rate criterion of the evaluation).
+    best_mode_by: str = 'path'
     anchor_loss_weight: float = 1.0  # alpha of equation 7
     huber_delta: float = 1.0         # [m] of the anchor Huber loss
 
@@ -121,6 +132,8 @@ class CoPADConfig:
             errors.append(f'num_anchors={self.num_anchors} (one of {sorted(ANCHOR_STEPS)})')
         if self.cls_target not in ('soft', 'hard'):
             errors.append(f"cls_target={self.cls_target!r} ('soft' or 'hard')")
+        if self.best_mode_by not in ('path', 'endpoint'):
+            errors.append(f"best_mode_by={self.best_mode_by!r} ('path' or 'endpoint')")
         if self.target_source not in ('vehicle', 'ground_truth'):
             errors.append(f"target_source={self.target_source!r} ('vehicle' or 'ground_truth')")
         if self.frame_heading not in ('auto', 'motion', 'theta'):
@@ -154,9 +167,10 @@ class CoPADConfig:
     def from_dict(cls, data: dict[str, Any], *, strict: bool = True) -> 'CoPADConfig':
         """Build from a dict. ``strict``: unknown keys raise ConfigMismatchError naming them;
         missing keys keep their default only when not strict (a stored checkpoint config must
-        name every field of the code)."""
+        name every field of the code, except those of ``ADDED_TRAINING_FIELDS``)."""
         known = set(cls.field_names())
         unknown = sorted(set(data) - known)
+        data = {**{k: v for k, v in ADDED_TRAINING_FIELDS.items() if k not in data}, **data}
         missing = sorted(known - set(data))
         problems = []
         if unknown:

@@ -3,11 +3,14 @@
 All terms are computed in each agent's frame relative to its last observed position (the
 ground-truth future is rotated by R_i^T, as the model's outputs are).
 
-- Best mode k*: smallest summed L2 over the valid future steps (HiVT).
+- Best mode k*: smallest distance to the ground truth, ``best_mode_by``: 'path' = mean L2 over
+  the valid future steps (HiVT), 'endpoint' = L2 at the last valid future step (LaneGCN), the
+  criterion minFDE and the miss rate judge a forecast by.
 - L_reg: Laplace negative log-likelihood of mode k*, summed over x/y and averaged over all valid
   (agent, future step) pairs: the 1/(N H) of equation 8.
 - L_cls: cross entropy of the mode scores against either HiVT's soft target
-  softmax(-L2_k / valid_steps) (``cls_target='soft'``, default) or the one-hot best mode
+  softmax(-distance_k) (``cls_target='soft'``, default; with 'path' that is HiVT's
+  softmax(-L2sum_k / valid_steps)) or the one-hot best mode
   (``'hard'``). The soft target is detached.
 - L_anchor: Huber loss (delta ``huber_delta``) between mode k*'s anchors and the ground truth at
   the anchor steps (where that step is valid), summed over x/y, averaged over valid anchors.
@@ -32,11 +35,17 @@ def local_targets(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
     return y, valid
 
 
-def best_mode(loc: torch.Tensor, y: torch.Tensor, valid: torch.Tensor):
-    """loc (M,K,F,2), y (M,F,2), valid (M,F) -> best index (M,), summed L2 (M,K)."""
+def best_mode(loc: torch.Tensor, y: torch.Tensor, valid: torch.Tensor, by: str = 'path'):
+    """loc (M,K,F,2), y (M,F,2), valid (M,F) -> best index (M,), distance (M,K): the mean L2
+    over the valid steps (``by='path'``) or the L2 at the last valid step (``'endpoint'``)."""
     l2 = (loc - y[:, None]).norm(dim=-1) * valid[:, None].to(loc.dtype)      # (M, K, F)
-    l2sum = l2.sum(dim=-1)
-    return l2sum.argmin(dim=-1), l2sum
+    if by == 'endpoint':
+        f = valid.shape[-1]
+        last = f - 1 - valid.flip(-1).to(torch.int8).argmax(dim=-1)          # (M,) last valid
+        dist = l2.gather(-1, last[:, None, None].expand(-1, l2.shape[1], 1)).squeeze(-1)
+    else:
+        dist = l2.sum(dim=-1) / valid.sum(dim=-1, keepdim=True).clamp(min=1).to(loc.dtype)
+    return dist.argmin(dim=-1), dist
 
 
 def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> dict:
@@ -51,7 +60,7 @@ def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> 
     logits = out['logits'][has]                                                # (M, K)
     y, valid = y[has], valid[has]                                              # (M, F, 2), (M, F)
     m = loc.shape[0]
-    best, l2sum = best_mode(loc.detach(), y, valid)
+    best, dist = best_mode(loc.detach(), y, valid, cfg.best_mode_by)
     ar = torch.arange(m, device=loc.device)
     loc_b, scale_b = loc[ar, best], scale[ar, best]                            # (M, F, 2)
     nll = (torch.log(2 * scale_b) + (y - loc_b).abs() / scale_b).sum(dim=-1)    # (M, F)
@@ -60,8 +69,7 @@ def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> 
 
     logp = F.log_softmax(logits, dim=-1)
     if cfg.cls_target == 'soft':
-        steps = vf.sum(dim=-1, keepdim=True).clamp(min=1.0)
-        target = F.softmax(-l2sum / steps, dim=-1).detach()
+        target = F.softmax(-dist, dim=-1).detach()
         cls = -(target * logp).sum(dim=-1).mean()
     else:
         cls = F.nll_loss(logp, best)

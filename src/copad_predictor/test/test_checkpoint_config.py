@@ -50,6 +50,12 @@ def test_checkpoint_mismatch_names_fields(tiny, tmp_path):
     torch.save(dict(ckpt, config=cfgd), tmp_path / 'c.pt')
     with pytest.raises(ConfigMismatchError, match='pta_kp'):
         load_model(tmp_path / 'c.pt')
+    # A training-only field added later: a config stored before it loads with the old value.
+    cfgd = {k: v for k, v in ckpt['config'].items() if k != 'best_mode_by'}
+    torch.save(dict(ckpt, config={**cfgd, 'best_mode_by': 'endpoint'}), tmp_path / 'g.pt')
+    assert load_checkpoint(tmp_path / 'g.pt')[1].best_mode_by == 'endpoint'
+    torch.save(dict(ckpt, config=cfgd), tmp_path / 'g.pt')
+    assert load_checkpoint(tmp_path / 'g.pt')[1].best_mode_by == 'path'
     # Differs from what the caller expects.
     with pytest.raises(ConfigMismatchError, match='num_anchors') as e:
         load_checkpoint(path, expected_config=cfg.replace(num_anchors=3))

@@ -75,3 +75,38 @@ def test_loss_decreases_when_overfitting(tiny, batch_factory):
         opt.step()
         losses.append(float(res['loss'].detach()))
     assert losses[-1] < 0.5 * losses[0], losses[::10]
+
+
+def test_best_mode_by_path_or_endpoint():
+    """Mode 0 follows the truth and swerves 3 m in its last 5 steps; mode 1 runs 1 m beside it
+    all the way: the path criterion picks mode 0, the endpoint criterion mode 1; with the future
+    cut short (last 10 steps invalid) the endpoint is the last valid step, where mode 0 is exact."""
+    from copad_predictor.loss import best_mode
+    f = 50
+    y = torch.stack((torch.arange(1, f + 1).float(), torch.zeros(f)), -1)[None]    # (1, F, 2)
+    swerve = y.clone()
+    swerve[0, -5:, 1] = 3.0
+    beside = y + torch.tensor([0.0, 1.0])
+    loc = torch.stack((swerve[0], beside[0]))[None]                              # (1, 2, F, 2)
+    valid = torch.ones(1, f, dtype=torch.bool)
+    best, dist = best_mode(loc, y, valid, 'path')
+    assert int(best) == 0 and dist[0].tolist() == pytest.approx([15 / 50, 1.0])
+    best, dist = best_mode(loc, y, valid, 'endpoint')
+    assert int(best) == 1 and dist[0].tolist() == pytest.approx([3.0, 1.0])
+    valid[0, -10:] = False
+    best, dist = best_mode(loc, y, valid, 'endpoint')
+    assert int(best) == 0 and dist[0].tolist() == pytest.approx([0.0, 1.0])
+
+
+def test_endpoint_winner_changes_which_mode_is_regressed(tiny):
+    batch, out = _one_agent_batch()
+    # mode 0 = the truth but 3 m off over the last 5 steps; mode 1 = 1 m beside it
+    out['loc'][0, 0, 0, -5:, 1] = 3.0
+    out['loc'][0, 0, 1] += torch.tensor([-1.0, 1.0])          # was the truth + (1, 0)
+    path = copad_loss(out, batch, tiny(num_modes=2, best_mode_by='path'))
+    end = copad_loss(out, batch, tiny(num_modes=2, best_mode_by='endpoint'))
+    # Laplace NLL with b = 1: log 2 per axis + |error|; mode 0 errs 3 m on 5 of 50 steps
+    assert float(path['reg']) == pytest.approx(2 * math.log(2.0) + 15 / 50, abs=1e-5)
+    assert float(end['reg']) == pytest.approx(2 * math.log(2.0) + 1.0, abs=1e-5)
+    with pytest.raises(ValueError, match='best_mode_by'):
+        tiny(best_mode_by='final')
