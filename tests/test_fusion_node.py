@@ -131,8 +131,8 @@ def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
         veh.publish(tracks(k, [1, 2, 3], source=1))
         time.sleep(0.1)
     out.wait_for(1, timeout=10, predicate=lambda m: stamp_of(m) == T0 + 2 * STEP)
-    time.sleep(0.5)
-    assert int(diag_values(fusion['diag'])['resets']) >= 1
+    fusion['diag'].wait_for(1, timeout=10, what='the reset counted', predicate=lambda m: any(
+        kv.key == 'resets' and int(kv.value) >= 1 for s in m.status for kv in s.values))
     assert fusion['iso'].processes.stop(node) == 0
     assert not pid_exists(node.pid)
 

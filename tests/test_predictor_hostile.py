@@ -481,18 +481,21 @@ def test_diagnostics_say_where_a_frame_s_time_goes(ros_isolation):
         assert keys['queue_p50_ms'] == 'nan' and keys['work_p50_ms'] == 'nan'
         frames = [track_array_to_arrays(m, strict=False)
                   for m in straight_line_frames(4, [1, 2, 3], source=3)]
-        for a in frames:
+        for k, a in enumerate(frames):
             # received 30 ms before it reaches the node: the wait shows up as queue time
             node._on_arrays(a, time.monotonic_ns() - 30_000_000)
-            assert wait_until(lambda: not node._pending, 10)
-            time.sleep(0.05)
-        assert wait_until(lambda: node.counts['predicted'] == 4, 10), node.counts
+            assert wait_until(lambda: node.counts['predicted'] == k + 1, 10), node.counts
+            # this frame's queue + work = its latency (up to the few statements between them)
+            gap = node.latency.last_ms() - node.queue_time.last_ms() - node.work_time.last_ms()
+            assert 0.0 <= gap < 2.0, gap
         node._publish_diagnostics()
         keys = {kv.key: float(kv.value) for kv in published[-1][0].values
                 if kv.key.endswith('_ms')}
         assert keys['queue_p50_ms'] >= 30.0
         assert 0.0 < keys['work_p50_ms'] <= keys['work_p99_ms']
-        assert abs(keys['queue_p50_ms'] + keys['work_p50_ms'] - keys['latency_p50_ms']) < 5.0
+        # medians do not add up exactly (each frame's sum was checked above), but a frame's
+        # latency is at least its queue and its work time, so are the medians
+        assert keys['latency_p50_ms'] >= max(keys['queue_p50_ms'], keys['work_p50_ms'])
     finally:
         node.close()
         node.destroy_node()

@@ -69,8 +69,13 @@ def test_bad_messages_on_every_input_do_not_stop_the_node(ros_isolation, ros_cli
     t['preds'].wait_for(1, timeout=10, predicate=lambda m: stamp_ns(m) == T0 + 19 * STEP
                         and len(m.agents) == 2)
     assert node.alive(), node.output()
-    time.sleep(0.5)
-    values = values_of(t['diag'].messages[-1])['copad_predictor: prediction']
+    # the map and the lights are refused on their own subscriptions, maybe after the last frame
+    name = 'copad_predictor: prediction'
+    t['diag'].wait_for(1, timeout=10, what='both refusals counted', predicate=lambda m: (
+        name in values_of(m) and int(values_of(m)[name].get('bad_map', 0)) >= 1
+        and int(values_of(m)[name].get('bad_lights', 0)) >= 1))
+    time.sleep(0.3)           # one more diagnostics period: a second refusal would show now
+    values = values_of(t['diag'].messages[-1])[name]
     assert int(values['dropped_tracks']) >= 1 + (10_000 - 512)   # the NaN track and the cap
     assert int(values['bad_map']) == 1 and int(values['bad_lights']) == 1
     assert ros_isolation.processes.stop(node) == 0
