@@ -78,6 +78,8 @@ def test_bad_messages_on_every_input_do_not_stop_the_node(ros_isolation, ros_cli
     values = values_of(t['diag'].messages[-1])[name]
     assert int(values['dropped_tracks']) >= 1 + (10_000 - 512)   # the NaN track and the cap
     assert int(values['bad_map']) == 1 and int(values['bad_lights']) == 1
+    # the node's own Fast DDS profile (dds_profile.py): large predictions over shared memory
+    assert values['dds_profile'].startswith('fastdds_large_messages.xml'), values['dds_profile']
     assert ros_isolation.processes.stop(node) == 0
 
 

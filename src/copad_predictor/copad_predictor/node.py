@@ -39,11 +39,12 @@ from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArr
 from copad_msgs_py import convert
 from copad_msgs_py.cdr import encode_prediction_array
 from copad_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
-from copad_msgs_py.spin import run_node
+from copad_msgs_py.spin import help_requested, run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
 from copad_predictor.bounded_input import (InputCaps, InputRefused, check_hdmap, check_lights_cdr,
                                            decode_lane_map)
+from copad_predictor.dds_profile import apply_profile
 from copad_predictor.inference import TIMING_WINDOW, Forecaster
 from copad_predictor.live import LivePredictor, check_prediction
 from copad_predictor.markers import encode_prediction_markers
@@ -66,6 +67,9 @@ MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
 PREDICTIONS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
+
+#: The Fast DDS profile of this process, as /diagnostics reports it (set by main()).
+DDS_PROFILE = {'why': 'not chosen by this process (node built in-process)'}
 
 STEP_NS = 100_000_000
 #: Stamps a prediction header can carry (builtin_interfaces/Time.sec is an int32).
@@ -560,6 +564,7 @@ class PredictorNode(Node):
                       queue_p50_ms=queue['p50_ms'],
                       work_p50_ms=work['p50_ms'], work_p99_ms=work['p99_ms'],
                       map_lanes=len(self.lanes.lanes) if self.lanes is not None else 0,
+                      dds_profile=DDS_PROFILE['why'],
                       last_problem=self.last_problem, **self.counts)
         values.update({f'dropped_tracks.{k}': n for k, n in sorted(self.dropped_by_reason.items())})
         values.update({f'invalid_outputs.{k}': n for k, n in sorted(self.invalid_by_reason.items())})
@@ -586,6 +591,9 @@ class PredictorNode(Node):
 
 
 def main(args=None) -> None:
+    if not help_requested(args):
+        # before rclpy.init creates the participant (copad_predictor/dds_profile.py)
+        DDS_PROFILE['why'] = apply_profile()
     try:
         run_node(PredictorNode, args)
     except StartupError as exc:     # a run_node that does not print StartupError itself
