@@ -112,3 +112,20 @@ def test_latency_timeline_plot_from_per_frame_records(tmp_path):
     r.pop('per_frame')
     assert bn.plot_latency_timeline(res, tmp_path / 'none.png') is None
     assert not (tmp_path / 'none.png').exists()
+
+
+@pytest.mark.integration
+def test_bench_transport_measures_both_profiles(tmp_path):
+    """One round, tiny: both profiles deliver every message and the table says so."""
+    bt = _load('bench_transport')
+    res = bt.run(agents=(4, 16), frames=3, rounds=1, work=tmp_path)
+    assert res['dds_profile']['default'] == 'middleware default'
+    assert res['dds_profile']['large'].startswith('fastdds_large_messages.xml')
+    for n in ('4', '16'):
+        for p in ('default', 'large'):
+            r = res['results'][n][p]
+            assert r['received'] == r['sent'] == 3, r
+            assert 0.0 < r['p50_ms'] <= r['p99_ms'] < 1000.0
+    assert res['results']['16']['large']['bytes'] > res['results']['4']['large']['bytes']
+    table = bt.rows(res)
+    assert len(table) == 4 and 'default / profile p50' in table[1][2]

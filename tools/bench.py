@@ -16,6 +16,9 @@ the exit status is non-zero if any failed):
   interleaved where the Forecaster has that option); ``model(batch)`` alone of the paper-sized
   default config vs the shipped config, interleaved; the node's preprocessing; training
   scenes/s; (not ``--quick``) torch threads 1 / 2 x OMP_WAIT_POLICY x CPU hog, interleaved;
+- ``transport``: publish -> subscriber callback of a PredictionArray of 16/64/128 agents between
+  two processes, the predictor's Fast DDS profile vs the middleware default, interleaved
+  (tools/bench_transport.py);
 - ``nodes``: end-to-end node latency (over all frames, misses as +inf, and over predicted
   frames), CPU share, skipped frames, replay rates 1x / 3x, markers A/B (interleaved), a memory
   soak (tools/bench_nodes.py).
@@ -42,11 +45,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_nodes  # noqa: E402  (tools/bench_nodes.py)
+import bench_transport  # noqa: E402  (tools/bench_transport.py)
 
-SECTIONS = ('sim', 'bag', 'fusion', 'model', 'nodes')
+SECTIONS = ('sim', 'bag', 'fusion', 'model', 'transport', 'nodes')
 TITLES = {'sim': '1. Synthesizer (copad_sim)', 'bag': '2. Bags (copad_bag)',
           'fusion': '3. Fusion core (copad_fusion)', 'model': '4. Model (copad_predictor)',
-          'nodes': '5. End-to-end nodes (copad-fusion-node + copad-predictor-node)'}
+          'transport': '5. Transport of the predictions (Fast DDS profile)',
+          'nodes': '6. End-to-end nodes (copad-fusion-node + copad-predictor-node)'}
 
 
 def _f(v, fmt='.2f') -> str:
@@ -266,8 +271,15 @@ def section_nodes(a) -> tuple[dict, list]:
     return res, bench_nodes.rows(res)
 
 
+def section_transport(a) -> tuple[dict, list]:
+    res = bench_transport.run(frames=20 if a.quick else 40, rounds=1 if a.quick else 2,
+                              work=a.out / 'transport_run')
+    res.pop('raw')
+    return res, bench_transport.rows(res)
+
+
 RUNNERS = {'sim': section_sim, 'bag': section_bag, 'fusion': section_fusion,
-           'model': section_model, 'nodes': section_nodes}
+           'model': section_model, 'transport': section_transport, 'nodes': section_nodes}
 
 
 # ============================================================================ main
