@@ -14,11 +14,15 @@
 #      the best epoch), cosine over STAGE3_EPOCHS from lr 2e-4, at most STAGE3_MIN minutes;
 #   5. stage 4: a warm restart from stage 3's best epoch on the same scenes (stage 3's val curve
 #      was still falling), cosine over STAGE4_EPOCHS from lr 1e-4, at most STAGE4_MIN minutes;
-#   6. export the best epoch of stage 4 (safetensors weights + JSON config) and evaluate it
+#   6. stage 5: a warm restart from stage 4's best epoch on the same scenes with the winner mode
+#      of the loss picked by its endpoint (best_mode_by=endpoint, the criterion of minFDE and the
+#      miss rate; stages 1-4: by the whole path), cosine over STAGE5_EPOCHS from lr 1e-4;
+#   7. export the best epoch of stage 5 (safetensors weights + JSON config) and evaluate it
 #      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths, on seed 21's val split).
 # START_STAGE=3 INIT3=CKPT runs stages 3 and 4 (and the export) only, from the weights CKPT (the
 # shipped stage-3 run started from the exported fp16 stage-2 checkpoint that way); START_STAGE=4
-# runs stage 4 alone from INIT4 (default stage 3's best.pt).
+# runs stages 4 and 5 from INIT4 (default stage 3's best.pt); START_STAGE=5 runs stage 5 alone
+# from INIT5 (default stage 4's best.pt).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
@@ -38,9 +42,13 @@ STAGE3_MIN=${STAGE3_MIN:-100}
 STAGE4=${STAGE4:-build/train_stage4}
 STAGE4_EPOCHS=${STAGE4_EPOCHS:-3}
 STAGE4_MIN=${STAGE4_MIN:-100}
+STAGE5=${STAGE5:-build/train_stage5}
+STAGE5_EPOCHS=${STAGE5_EPOCHS:-2}
+STAGE5_MIN=${STAGE5_MIN:-80}
 START_STAGE=${START_STAGE:-1}
 INIT3=${INIT3:-$STAGE2/best.pt}
 INIT4=${INIT4:-$STAGE3/best.pt}
+INIT5=${INIT5:-$STAGE4/best.pt}
 CONFIG=src/copad_predictor/copad_predictor/config/shipped_compact.yaml
 # scenes ROOT PER_SEED VAL SEED1 SEED2 SEED3: SEED1 = PER_SEED train + VAL val scenes (ids from
 # 10000), SEED2 and SEED3 = PER_SEED train scenes each (ids from 20000 and 30000); what exists
@@ -60,11 +68,12 @@ scenes() {
     first=$((first + 10000))
   done
 }
-# warm_restart DATA OUT INIT LR SEED EPOCHS MINUTES CACHE: copad-train from the weights INIT
-# (fresh AdamW), cosine over EPOCHS from LR, at most MINUTES, the cache prepared by 2 processes
-# first; the best epoch on the first 100 val scenes of DATA is OUT/best.pt.
+# warm_restart DATA OUT INIT LR SEED EPOCHS MINUTES CACHE [KEY=VALUE ...]: copad-train from the
+# weights INIT (fresh AdamW), cosine over EPOCHS from LR, at most MINUTES, the cache prepared by
+# 2 processes first, further config overrides after CACHE; the best epoch on the first 100 val
+# scenes of DATA is OUT/best.pt.
 warm_restart() {
-  .venv/bin/copad-train --data "$1" --out "$2" --config "$CONFIG" --set lr="$4" \
+  .venv/bin/copad-train --data "$1" --out "$2" --config "$CONFIG" --set lr="$4" "${@:9}" \
     --init-from "$3" --seed "$5" --threads 2 --epochs "$6" \
     --time-budget-min "$7" --max-val-scenes 100 --cache-dir "$8" \
     --prepare-workers 2 ${RESUME:+--resume}
@@ -86,8 +95,13 @@ if [ "$START_STAGE" -le 3 ]; then
 warm_restart "$DATA3" "$STAGE3" "$INIT3" 2e-4 9 "$STAGE3_EPOCHS" "$STAGE3_MIN" build/cache_stage3
 fi
 # Stage 4: the same scenes, warm restart from stage 3 at half its starting lr.
+if [ "$START_STAGE" -le 4 ]; then
 warm_restart "$DATA3" "$STAGE4" "$INIT4" 1e-4 10 "$STAGE4_EPOCHS" "$STAGE4_MIN" build/cache_stage3
-.venv/bin/python tools/export_checkpoint.py "$STAGE4/best.pt" \
+fi
+# Stage 5: the same scenes, the loss's winner mode picked by its endpoint.
+warm_restart "$DATA3" "$STAGE5" "$INIT5" 1e-4 11 "$STAGE5_EPOCHS" "$STAGE5_MIN" build/cache_stage3 \
+  best_mode_by=endpoint
+.venv/bin/python tools/export_checkpoint.py "$STAGE5/best.pt" \
   src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
 # Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
 # as the val split made together with the train scenes (other targets, other constant-velocity
