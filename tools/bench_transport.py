@@ -9,8 +9,8 @@ Per round and profile: a subscriber process (raw subscription, the node's PREDIC
 publisher process (the profile is applied to the publisher only, as the node applies it to
 itself) on an isolated ROS domain; the publisher sends ``frames`` messages of every agent count
 at 10 Hz, each stamped with CLOCK_MONOTONIC at publish time; the subscriber takes the stamp
-from the raw bytes at its callback. Latency = callback time - publish time (the stamp is taken just before the message is
-serialized from numpy, as the node serializes it). Rounds alternate
+from the raw bytes at its callback. Latency = callback time - publish time (the stamp is taken
+just before the message is serialized from numpy, as the node serializes it). Rounds alternate
 the order of the two profiles. Writes OUT/bench_transport.json and OUT/bench_transport.md.
 """
 from __future__ import annotations
@@ -100,11 +100,11 @@ print(why, flush=True)
 
 def one_round(profile: str, agents: list[int], frames: int, work: Path) -> dict:
     """One subscriber + one publisher process; per agent count the latencies [ms]."""
+    from copad_predictor.dds_profile import USER_SETTINGS
     from copad_testing.isolation import DomainLease, ProcessGroup, isolated_env, wait_until
     with DomainLease() as lease:
         env = isolated_env(lease.domain_id, work / 'ros_log')
-        for name in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
-                     'FASTDDS_BUILTIN_TRANSPORTS'):
+        for name in USER_SETTINGS:          # a user's own Fast DDS setting would mask both arms
             env.pop(name, None)
         seconds = 10 + len(agents) * frames * 0.15
         with ProcessGroup(work / 'logs', env=env) as group:
@@ -153,15 +153,16 @@ def summarize(rounds: list[dict], agents: list[int]) -> dict:
 def run(agents=(16, 64, 128), frames: int = 40, rounds: int = 2, work: Path | None = None
         ) -> dict:
     work = Path(work or tempfile.mkdtemp(prefix='copad_transport_'))
+    agents = sorted(agents)     # one_round tells the counts apart by message size, ascending
     load0 = os.getloadavg()
     done = []
     for r in range(rounds):
         for p in (PROFILES if r % 2 == 0 else PROFILES[::-1]):
-            done.append(one_round(p, list(agents), frames, work / f'round{r}_{p}'))
-    return {'agents': list(agents), 'frames_per_round': frames, 'rounds': rounds,
+            done.append(one_round(p, agents, frames, work / f'round{r}_{p}'))
+    return {'agents': agents, 'frames_per_round': frames, 'rounds': rounds,
             'load_average_start': load0, 'load_average_end': os.getloadavg(),
             'dds_profile': {d['profile']: d['dds_profile'] for d in done},
-            'results': summarize(done, list(agents)), 'raw': done}
+            'results': summarize(done, agents), 'raw': done}
 
 
 def rows(res: dict) -> list[tuple[str, str, str]]:
