@@ -5,12 +5,13 @@
 # roadside files left out), against constant velocity, for each truth in $TRUTHS (default both:
 # the official vehicle-side future and the synthesizer's noise-free ground truth); writes
 # build/model_card/{cooperative,vehicle_only}[_gt].{json,md} (+ plots/reliability*.png).
-# DATA, CKPT, OUT and TRUTHS can be set from the environment.
+# DATA, CKPT, OUT, CACHE (preprocessing cache) and TRUTHS can be set from the environment.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
 CKPT=${CKPT:-src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt}
 OUT=${OUT:-build/model_card}
+CACHE=${CACHE:-build/cache}
 TRUTHS=${TRUTHS:-vehicle-side ground-truth}
 VONLY=$OUT/vehicle_only_data
 mkdir -p "$OUT"
@@ -24,8 +25,8 @@ ln -s "$(cd "$DATA" && pwd)/maps" "$VONLY/maps"
 for truth in $TRUTHS; do
   sfx=$([ "$truth" = ground-truth ] && echo _gt || echo "")
   .venv/bin/copad-eval --data "$DATA" --checkpoint "$CKPT" --split val --threads 2 --truth "$truth" \
-    --cache-dir build/cache --json "$OUT/cooperative$sfx.json" --markdown "$OUT/cooperative$sfx.md" \
+    --cache-dir "$CACHE" --json "$OUT/cooperative$sfx.json" --markdown "$OUT/cooperative$sfx.md" \
     --plot 4 --plot-dir "$OUT/plots$sfx"
   .venv/bin/copad-eval --data "$VONLY" --checkpoint "$CKPT" --split val --threads 2 --truth "$truth" \
-    --cache-dir build/cache --json "$OUT/vehicle_only$sfx.json" --markdown "$OUT/vehicle_only$sfx.md"
+    --cache-dir "$CACHE" --json "$OUT/vehicle_only$sfx.json" --markdown "$OUT/vehicle_only$sfx.md"
 done

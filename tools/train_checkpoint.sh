@@ -17,12 +17,17 @@
 #   6. stage 5: a warm restart from stage 4's best epoch on the same scenes with the winner mode
 #      of the loss picked by its endpoint (best_mode_by=endpoint, the criterion of minFDE and the
 #      miss rate; stages 1-4: by the whole path), cosine over STAGE5_EPOCHS from lr 1e-4;
-#   7. export the best epoch of stage 5 (safetensors weights + JSON config) and evaluate it
+#   7. stage 6: a warm restart from stage 5's best epoch on NEW scenes (seeds 27, 28, 29:
+#      STAGE6_SCENES_PER_SEED train scenes each in $DATA4, seed 27 also 100 val scenes that pick
+#      the best epoch), the winner mode by its endpoint, cosine over STAGE6_EPOCHS from lr 1e-4,
+#      at most STAGE6_MIN minutes;
+#   8. export the best epoch of stage 6 (safetensors weights + JSON config) and evaluate it
 #      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths, on seed 21's val split).
 # START_STAGE=3 INIT3=CKPT runs stages 3 and 4 (and the export) only, from the weights CKPT (the
 # shipped stage-3 run started from the exported fp16 stage-2 checkpoint that way); START_STAGE=4
-# runs stages 4 and 5 from INIT4 (default stage 3's best.pt); START_STAGE=5 runs stage 5 alone
-# from INIT5 (default stage 4's best.pt).
+# runs stages 4 to 6 from INIT4 (default stage 3's best.pt); START_STAGE=5 runs stages 5 and 6
+# from INIT5 (default stage 4's best.pt); START_STAGE=6 runs stage 6 alone from INIT6 (default
+# stage 5's best.pt; the shipped stage-6 run started from the exported stage-5 checkpoint).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
@@ -34,6 +39,8 @@ STAGE1_MIN=${STAGE1_MIN:-100}
 STAGE2_EPOCHS=${STAGE2_EPOCHS:-2}
 STAGE2_MIN=${STAGE2_MIN:-110}
 WORKERS=${WORKERS:-2}
+# val scenes of seeds 24 and 27 (the split that picks the best epoch of stages 3-5 and 6)
+PICK_VAL=${PICK_VAL:-100}
 DATA3=${DATA3:-.data/sim3}
 STAGE3=${STAGE3:-build/train_stage3}
 STAGE3_SCENES_PER_SEED=${STAGE3_SCENES_PER_SEED:-3000}
@@ -45,11 +52,22 @@ STAGE4_MIN=${STAGE4_MIN:-100}
 STAGE5=${STAGE5:-build/train_stage5}
 STAGE5_EPOCHS=${STAGE5_EPOCHS:-2}
 STAGE5_MIN=${STAGE5_MIN:-80}
+DATA4=${DATA4:-.data/sim4}
+STAGE6=${STAGE6:-build/train_stage6}
+STAGE6_SCENES_PER_SEED=${STAGE6_SCENES_PER_SEED:-3000}
+STAGE6_EPOCHS=${STAGE6_EPOCHS:-2}
+STAGE6_MIN=${STAGE6_MIN:-75}
 START_STAGE=${START_STAGE:-1}
 INIT3=${INIT3:-$STAGE2/best.pt}
 INIT4=${INIT4:-$STAGE3/best.pt}
 INIT5=${INIT5:-$STAGE4/best.pt}
+INIT6=${INIT6:-$STAGE5/best.pt}
 CONFIG=src/copad_predictor/copad_predictor/config/shipped_compact.yaml
+# Where the preprocessing caches go, where the exported checkpoint is written and where its
+# evaluation goes (a smoke run of the recipe points all three elsewhere).
+CACHE=${CACHE:-build}
+SHIPPED=${SHIPPED:-src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt}
+EVAL_OUT=${EVAL_OUT:-build/model_card}
 # scenes ROOT PER_SEED VAL SEED1 SEED2 SEED3: SEED1 = PER_SEED train + VAL val scenes (ids from
 # 10000), SEED2 and SEED3 = PER_SEED train scenes each (ids from 20000 and 30000); what exists
 # is kept (a re-run continues).
@@ -83,29 +101,34 @@ scenes "$DATA" "$SCENES_PER_SEED" "$VAL_SCENES" 21 22 23
 # Stage 1: seed 21's train scenes are the first SCENES_PER_SEED ids.
 .venv/bin/copad-train --data "$DATA" --out "$STAGE1" --config "$CONFIG" \
   --seed 7 --threads 2 --epochs 5 --stop-after-epoch 4 --time-budget-min "$STAGE1_MIN" \
-  --max-train-scenes "$SCENES_PER_SEED" --max-val-scenes 100 --cache-dir build/cache_stream \
+  --max-train-scenes "$SCENES_PER_SEED" --max-val-scenes 100 --cache-dir "$CACHE/cache_stream" \
   ${RESUME:+--resume}
 # Stage 2: every train scene, warm restart from stage 1.
 warm_restart "$DATA" "$STAGE2" "$STAGE1/best.pt" 2e-4 8 "$STAGE2_EPOCHS" "$STAGE2_MIN" \
-  build/cache_stream
+  "$CACHE/cache_stream"
 fi
-# Stage 3: new scenes (seeds 24-26), warm restart from stage 2.
-scenes "$DATA3" "$STAGE3_SCENES_PER_SEED" 100 24 25 26
+# Stage 3: new scenes (seeds 24-26), warm restart from stage 2 (stages 4 and 5 reuse them).
+[ "$START_STAGE" -le 5 ] && scenes "$DATA3" "$STAGE3_SCENES_PER_SEED" "$PICK_VAL" 24 25 26
 if [ "$START_STAGE" -le 3 ]; then
-warm_restart "$DATA3" "$STAGE3" "$INIT3" 2e-4 9 "$STAGE3_EPOCHS" "$STAGE3_MIN" build/cache_stage3
+warm_restart "$DATA3" "$STAGE3" "$INIT3" 2e-4 9 "$STAGE3_EPOCHS" "$STAGE3_MIN" "$CACHE/cache_stage3"
 fi
 # Stage 4: the same scenes, warm restart from stage 3 at half its starting lr.
 if [ "$START_STAGE" -le 4 ]; then
-warm_restart "$DATA3" "$STAGE4" "$INIT4" 1e-4 10 "$STAGE4_EPOCHS" "$STAGE4_MIN" build/cache_stage3
+warm_restart "$DATA3" "$STAGE4" "$INIT4" 1e-4 10 "$STAGE4_EPOCHS" "$STAGE4_MIN" "$CACHE/cache_stage3"
 fi
 # Stage 5: the same scenes, the loss's winner mode picked by its endpoint.
-warm_restart "$DATA3" "$STAGE5" "$INIT5" 1e-4 11 "$STAGE5_EPOCHS" "$STAGE5_MIN" build/cache_stage3 \
+if [ "$START_STAGE" -le 5 ]; then
+warm_restart "$DATA3" "$STAGE5" "$INIT5" 1e-4 11 "$STAGE5_EPOCHS" "$STAGE5_MIN" "$CACHE/cache_stage3" \
   best_mode_by=endpoint
-.venv/bin/python tools/export_checkpoint.py "$STAGE5/best.pt" \
-  src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt
+fi
+# Stage 6: new scenes (seeds 27-29), warm restart from stage 5, winner mode by its endpoint.
+scenes "$DATA4" "$STAGE6_SCENES_PER_SEED" "$PICK_VAL" 27 28 29
+warm_restart "$DATA4" "$STAGE6" "$INIT6" 1e-4 12 "$STAGE6_EPOCHS" "$STAGE6_MIN" "$CACHE/cache_stage6" \
+  best_mode_by=endpoint
+.venv/bin/python tools/export_checkpoint.py "$STAGE6/best.pt" "$SHIPPED"
 # Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
 # as the val split made together with the train scenes (other targets, other constant-velocity
 # errors); the model card says which split each figure is from.
 [ -d "$DATA/cooperative-vehicle-infrastructure/vehicle-trajectories/val" ] || \
   .venv/bin/copad-sim -o "$DATA" --scenes-train 0 --scenes-val "$VAL_SCENES" --seed 21 --workers "$WORKERS"
-DATA="$DATA" bash tools/eval_shipped.sh
+DATA="$DATA" CKPT="$SHIPPED" OUT="$EVAL_OUT" CACHE="$CACHE/cache" bash tools/eval_shipped.sh
