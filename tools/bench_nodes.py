@@ -478,7 +478,9 @@ class NodeBench:
                 'frames': _int(pv, 'frames'), 'rate_limited': _int(fv, 'rate_limited'),
                 'fused_frames': _int(fv, 'fused_frames'), 'model_failures':
                 _int(pv, 'model_failures'), 'dropped_messages': _int(fv, 'dropped_messages')
-                + _int(pv, 'dropped_messages'), **{k: _float(pv, k) for k in INNODE_KEYS}}
+                + _int(pv, 'dropped_messages'), 'cache_rebuilds': _int(pv, 'cache_rebuilds'),
+                'cache_resets': _int(pv, 'cache_resets'),
+                **{k: _float(pv, k) for k in INNODE_KEYS}}
 
     def _player(self, name: str, bag: Path, rate: float, *, loop=False, duration=None):
         argv = ['copad-bag', 'play', str(bag), '--rate', f'{rate:g}',
@@ -573,6 +575,11 @@ class NodeBench:
         res['predictor_frames'] = d['frames']
         # the last 100 predicted frames of this replay (the node's rolling window)
         res['in_node'] = {k: after[k] for k in INNODE_KEYS}
+        # the streaming cache: a rebuild is one full encoder pass (a p99 frame, typically at a
+        # scene change of the bag), a reset forgets the stream (stamps went backwards)
+        res['cache'] = {'rebuilds': d['cache_rebuilds'], 'resets': d['cache_resets'],
+                        'last_rebuild_reason': str(self.probe.diag_values(PRED_STATUS).get(
+                            'last_rebuild_reason', ''))}
         return res
 
     def soak(self, bag: Path, minutes: float, label: str = 'soak') -> dict:
@@ -872,6 +879,10 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
                         f'{_f(t["model_p50_ms"])} ms',
                         f'its /diagnostics, last 100 frames; p99 work / model '
                         f'{_f(t["work_p99_ms"])} / {_f(t["model_p99_ms"])} ms'))
+        if 'cache' in r:
+            c = r['cache']
+            out.append((f'{n} agents 1x: streaming cache rebuilds / resets', f'{c["rebuilds"]} / '
+                        f'{c["resets"]}', f'last rebuild: {c["last_rebuild_reason"] or "-"}'))
         cpu = r['cpu_share']
         out.append((f'{n} agents 1x: CPU share fusion / predictor',
                     f'{_f(100 * cpu["fusion"], ".0f")} % / {_f(100 * cpu["predictor"], ".0f")} %',
