@@ -216,7 +216,7 @@ class Evaluator:
                     if m.any():
                         self.acc[name][g].update(p[m], tgt[b][m], tv[b][m])
                         self.rec[name][g].update(p[m], tgt[b][m], tv[b][m], pr[m], classes[m],
-                                                 lanes)
+                                                 lanes, scene=meta.get('scene_id'))
         self.num_scenes += batch.num_scenes
         return loc, probs
 
@@ -258,6 +258,9 @@ class Evaluator:
         for m in self.methods:
             out[m]['details'] = {g: self.rec[m][g].result() for g in GROUPS}
             out[m]['per_class'] = {g: self.rec[m][g].per_class() for g in GROUPS}
+            # [scene, minADE, minFDE] of every scored TARGET_AGENT: paired comparisons of two
+            # runs on the same scenes (tools/eval_by_junction.py: the cooperative gain's interval)
+            out[m]['per_target'] = self.rec[m]['target'].per_scene()
         out.update(
             num_scenes=self.num_scenes, truth=self.truth, ground_truth=TRUTH_LABELS[self.truth],
             scenes_dropped=dict(self.scenes_dropped),
@@ -323,6 +326,14 @@ def markdown_table(result: dict, title: str = '') -> str:
             lines.append(f"| {METHOD_LABELS.get(m, m)} | {label} | "
                          f"{_fmt(r['minADE'])} | {_fmt(r['minFDE'])} | {_fmt(r['MR'])} | "
                          f"{r['count']} |")
+    cis = [(METHOD_LABELS.get(m, m), result[m]['details']['target']) for m in methods
+           if 'details' in result[m] and 'minFDE_ci95' in result[m]['details']['target']]
+    if cis:
+        lines += ['', '95 % intervals, TARGET_AGENT (scenes resampled: bootstrap of the mean '
+                  'minFDE; Wilson interval of MR): ' + '; '.join(
+                      f"{name} minFDE [{_fmt(r['minFDE_ci95'][0], 2)}, "
+                      f"{_fmt(r['minFDE_ci95'][1], 2)}] m, MR [{_fmt(r['MR_ci95'][0], 2)}, "
+                      f"{_fmt(r['MR_ci95'][1], 2)}]" for name, r in cis) + '.']
     if any('per_class' in result[m] for m in methods):
         lines += ['', 'Per class:', '',
                   '| Method | Agents | class | minADE | minFDE | MR | count |',

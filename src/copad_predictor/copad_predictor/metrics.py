@@ -21,6 +21,11 @@ Beyond displacement (:class:`AgentRecords`, per agent, so medians and per-class 
   right; 5/6 for uniform probabilities at K = 6), and a reliability table over all (agent, mode)
   pairs: predicted probability vs how often that mode is the best one; ECE = the count-weighted
   mean |frequency - mean probability| over 10 equal-width bins.
+- **uncertainty**: 95 % intervals of minFDE (percentile bootstrap of the mean over the scored
+  agents, :func:`bootstrap_mean_interval`, seeded) and of MR (Wilson score interval,
+  :func:`wilson_interval`). The agents are resampled as if independent: for TARGET_AGENT (one
+  per scene) that is resampling scenes; for "all agents" (correlated within a scene) the
+  interval is too narrow and only says how many agents there are.
 - **lane following**: share of the future points (every ``LANE_CHECK_EVERY``-th step) farther
   than ``OFF_LANE_M`` = 2 m from every lane centreline of the scene's map (the lane vectors the
   model sees), for the top-probability mode, for all K modes, and for the true future (the
@@ -213,6 +218,49 @@ RECORD_FIELDS = ('ade', 'fde', 'best', 'top', 'jerk_best', 'jerk_true', 'station
                  'offlane_true', 'cls')
 
 
+#: Bootstrap resamples of the 95 % intervals (seeded: the same records give the same interval).
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def bootstrap_mean_interval(values, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
+                            level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values`` (NaN, NaN when empty)."""
+    x = np.asarray(values, np.float64)
+    if not x.size:
+        return float('nan'), float('nan')
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, (resamples, x.size))].mean(axis=1)
+    lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)
+
+
+def paired_gain(better, base, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
+                level: float = 0.95) -> tuple[float, float, float]:
+    """Relative gain 1 - mean(better) / mean(base) of two methods' errors on the same items
+    (e.g. cooperative vs vehicle-only minFDE per scene), with a percentile bootstrap interval
+    that resamples the items in pairs: (gain, low, high); NaNs when empty."""
+    a, b = np.asarray(better, np.float64), np.asarray(base, np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f'paired errors differ in shape: {a.shape} vs {b.shape}')
+    if not a.size or b.mean() <= 0:
+        return float('nan'), float('nan'), float('nan')
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, a.size, (resamples, a.size))
+    gains = 1.0 - a[idx].mean(axis=1) / np.maximum(b[idx].mean(axis=1), 1e-12)
+    lo, hi = np.percentile(gains, [50 * (1 - level), 50 * (1 + level)])
+    return float(1.0 - a.mean() / b.mean()), float(lo), float(hi)
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a proportion k / n (Wilson 1927; 95 % at z = 1.96)."""
+    if n <= 0:
+        return float('nan'), float('nan')
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(centre - half), float(centre + half)
+
+
 def agent_records(pred, gt, valid=None, probs=None, classes=None, lanes=None) -> dict:
     """Per-agent values of M agents (see the module doc): pred (M,K,T,2), gt (M,T,2), valid (M,T),
     probs (M,K) or None, classes (M,) class names or None ('other'), lanes (start (L,2), end
@@ -267,14 +315,21 @@ class AgentRecords:
         self.miss_threshold = miss_threshold
         self._parts: list[dict] = []
 
-    def update(self, pred, gt, valid=None, probs=None, classes=None, lanes=None) -> None:
+    def update(self, pred, gt, valid=None, probs=None, classes=None, lanes=None,
+               scene: str | None = None) -> None:
+        """``scene``: the scene id of these agents (kept per agent, for paired comparisons of
+        two runs on the same scenes, e.g. cooperative vs vehicle-only)."""
         if len(pred):
-            self._parts.append(agent_records(pred, gt, valid, probs, classes, lanes))
+            part = agent_records(pred, gt, valid, probs, classes, lanes)
+            part['scene'] = np.full(len(pred), '' if scene is None else str(scene), dtype=object)
+            self._parts.append(part)
 
     def records(self) -> dict:
         if not self._parts:
-            return {f: np.zeros(0) for f in RECORD_FIELDS + ('probs',)}
+            return {f: np.zeros(0) for f in RECORD_FIELDS + ('probs', 'scene')}
         out = {f: np.concatenate([p[f] for p in self._parts]) for f in RECORD_FIELDS}
+        out['scene'] = np.concatenate([p.get('scene', np.full(len(p['ade']), '', dtype=object))
+                                       for p in self._parts])
         kmax = max(p['probs'].shape[1] for p in self._parts)
         out['probs'] = np.concatenate([np.pad(p['probs'], ((0, 0), (0, kmax - p['probs'].shape[1])),
                                               constant_values=np.nan) for p in self._parts])
@@ -298,11 +353,14 @@ class AgentRecords:
         st = sel & r['stationary'].astype(bool)
         probs = r['probs'][sel]
         has_p = probs.size and np.isfinite(probs).all()
+        misses = int((r['fde'][sel] > self.miss_threshold).sum())
         return {
             'count': n,
             'minADE': float(r['ade'][sel].mean()) if n else nan,
             'minFDE': float(r['fde'][sel].mean()) if n else nan,
-            'MR': float((r['fde'][sel] > self.miss_threshold).mean()) if n else nan,
+            'MR': misses / n if n else nan,
+            'minFDE_ci95': list(bootstrap_mean_interval(r['fde'][sel])),
+            'MR_ci95': list(wilson_interval(misses, n)),
             'jerk_best_mode': jb, 'jerk_true': jt,
             'jerk_ratio': jb / jt if np.isfinite(jt) and jt > 1e-6 else nan,
             'stationary_count': int(st.sum()),
@@ -318,3 +376,8 @@ class AgentRecords:
 
     def per_class(self) -> dict:
         return {c: self.result(c) for c in CLASSES}
+
+    def per_scene(self) -> list[list]:
+        """[scene id, minADE, minFDE] per agent, in the order they were added."""
+        r = self.records()
+        return [[str(sc), float(a), float(f)] for sc, a, f in zip(r['scene'], r['ade'], r['fde'])]

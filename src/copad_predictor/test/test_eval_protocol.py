@@ -130,3 +130,23 @@ def test_outputs_name_what_was_scored(sim, tmp_path):
     m = res['model']['details']['all']
     assert m['stationary_count'] == d['stationary_count']   # same agents, same truth
     assert sum(m['reliability']['count']) == 6 * res['scored']['all']
+
+
+def test_per_target_rows_pair_two_runs_by_scene(sim, tmp_path):
+    """Every scored TARGET_AGENT is listed with its scene, so two runs on the same scenes
+    (cooperative vs vehicle-only: tools/eval_by_junction.py) can be compared in pairs; the
+    intervals bracket the figures they belong to."""
+    rc, res = _eval(sim, tmp_path, 'rows', '--truth', 'ground-truth')
+    assert rc == 0
+    for m in ('model', 'constant_velocity'):
+        rows = res[m]['per_target']
+        assert len(rows) == res['scored']['target']
+        scenes = sorted(p.stem for p in (sim / 'cooperative-vehicle-infrastructure' /
+                                         'vehicle-trajectories' / 'val' / 'data').glob('*.csv'))
+        assert {r[0] for r in rows} <= set(scenes) and rows
+        assert len({r[0] for r in rows}) == len(rows)      # one TARGET_AGENT per scene
+        fde = np.array([r[2] for r in rows])
+        assert fde.mean() == pytest.approx(res[m]['target']['minFDE'], rel=1e-6)
+        d = res[m]['details']['target']
+        assert d['MR_ci95'][0] <= d['MR'] <= d['MR_ci95'][1]
+        assert d['minFDE_ci95'][0] <= d['minFDE'] <= d['minFDE_ci95'][1]

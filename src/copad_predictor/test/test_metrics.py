@@ -210,3 +210,60 @@ def test_off_lane_share_by_hand():
     assert rec['offlane_top'][0] == 0.0 and rec['offlane_true'][0] == 0.0
     assert rec['offlane_modes'][0] == pytest.approx(0.5 * (checked_y > OFF_LANE_M).mean())
     assert np.isnan(agent_records(pred, on[None])['offlane_top'][0])       # no lanes given
+
+
+def test_wilson_interval_by_hand():
+    from copad_predictor.metrics import wilson_interval
+    # 40 misses of 100 at z = 1.96: Wilson's centre (0.4 + 1.92/100) / 1.0384 = 0.40370,
+    # half width 1.96 * sqrt(0.0024 + 0.0000960) / 1.0384 = 0.09433
+    lo, hi = wilson_interval(40, 100)
+    assert lo == pytest.approx(0.40370 - 0.09433, abs=1e-4)
+    assert hi == pytest.approx(0.40370 + 0.09433, abs=1e-4)
+    lo, hi = wilson_interval(0, 20)                     # never below 0, never a zero width
+    assert lo == pytest.approx(0.0, abs=1e-12) and 0.1 < hi < 0.2
+    assert all(np.isnan(wilson_interval(0, 0)))
+
+
+def test_bootstrap_interval_covers_the_mean_and_narrows_with_n():
+    from copad_predictor.metrics import bootstrap_mean_interval
+    rng = np.random.default_rng(3)
+    small, large = rng.exponential(2.0, 50), rng.exponential(2.0, 2000)
+    lo_s, hi_s = bootstrap_mean_interval(small)
+    lo_l, hi_l = bootstrap_mean_interval(large)
+    assert lo_s < small.mean() < hi_s and lo_l < large.mean() < hi_l
+    assert (hi_l - lo_l) < 0.3 * (hi_s - lo_s)          # ~ 1 / sqrt(40) of the width
+    # the standard error of the mean predicts the width: 2 * 1.96 * sd / sqrt(n)
+    assert hi_l - lo_l == pytest.approx(2 * 1.96 * large.std() / np.sqrt(large.size), rel=0.15)
+    assert bootstrap_mean_interval(small) == (lo_s, hi_s)   # seeded: reproducible
+    assert all(np.isnan(bootstrap_mean_interval([])))
+
+
+def test_agent_records_keep_the_scene_of_each_agent():
+    from copad_predictor.metrics import AgentRecords
+    pred, gt = _case()
+    acc = AgentRecords()
+    acc.update(pred[:1], gt[:1], scene='10001')
+    acc.update(pred[1:], gt[1:], scene='10007')
+    rows = acc.per_scene()
+    assert [r[0] for r in rows] == ['10001', '10007']
+    assert rows[0][2] == pytest.approx(1.0) and rows[1][2] == pytest.approx(3.0)
+    res = acc.result()
+    assert res['MR_ci95'][0] <= res['MR'] <= res['MR_ci95'][1]
+    assert res['minFDE_ci95'][0] <= res['minFDE'] <= res['minFDE_ci95'][1]
+
+
+def test_paired_gain_by_hand_and_its_interval():
+    from copad_predictor.metrics import paired_gain
+    base = np.array([4.0, 2.0, 6.0, 4.0])
+    g, lo, hi = paired_gain(0.75 * base, base)          # 25 % better on every item
+    assert g == pytest.approx(0.25) and lo == pytest.approx(0.25) and hi == pytest.approx(0.25)
+    rng = np.random.default_rng(0)
+    b = rng.exponential(3.0, 300)
+    a = b * rng.uniform(0.5, 1.1, 300)                  # better on average, not everywhere
+    g, lo, hi = paired_gain(a, b)
+    assert g == pytest.approx(1 - a.mean() / b.mean()) and lo < g < hi and hi - lo < 0.15
+    g, lo, hi = paired_gain(a[:20], b[:20])             # fewer scenes: a wider interval
+    assert hi - lo > 0.1
+    with pytest.raises(ValueError):
+        paired_gain(a[:3], b[:4])
+    assert all(np.isnan(paired_gain([], [])))
