@@ -110,7 +110,9 @@ def main(argv=None) -> int:
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
         rows[name] = res
-        print(name, json.dumps(res), flush=True)
+        print(name, json.dumps({k: ({m: x for m, x in v.items() if m != 'per_target'}
+                                    if isinstance(v, dict) else v) for k, v in res.items()}),
+              flush=True)
     lines = ['| junction | scenes | CoPAD coop minFDE / MR [95 % interval] | CV minFDE | CoPAD / CV | '
              'CoPAD vehicle-only minFDE / MR | cooperative gain [95 % interval, paired scenes] |',
              '|---|---|---|---|---|---|---|']
