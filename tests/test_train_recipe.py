@@ -13,6 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(1200)
 def test_checkpoint_recipe_runs_every_stage_at_toy_size(tmp_path):
     env = dict(os.environ)
@@ -25,7 +26,8 @@ def test_checkpoint_recipe_runs_every_stage_at_toy_size(tmp_path):
                STAGE6_SCENES_PER_SEED='2', PICK_VAL='2', WORKERS='1',
                STAGE2_EPOCHS='1', STAGE3_EPOCHS='1', STAGE4_EPOCHS='1', STAGE5_EPOCHS='1',
                STAGE6_EPOCHS='1', START_STAGE='1')
-    env.pop('RESUME', None)
+    for name in ('RESUME', 'INIT3', 'INIT4', 'INIT5', 'INIT6'):   # a user's own settings
+        env.pop(name, None)
     repo_ckpt = ROOT / 'src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt'
     before = hashlib.sha256(repo_ckpt.read_bytes()).hexdigest()
     run = subprocess.run(['bash', 'tools/train_checkpoint.sh'], cwd=ROOT, env=env,
