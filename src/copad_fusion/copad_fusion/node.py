@@ -11,6 +11,7 @@ Parameters: every field of :class:`copad_fusion.config.FusionConfig` under its d
 from __future__ import annotations
 
 import collections
+import functools
 import time
 
 import numpy as np
@@ -27,6 +28,7 @@ from copad_msgs_py.arrays import NO_TRACK, TrackArrays
 from copad_msgs_py.cdr_read import Limits, decode_track_array, encode_track_array, scan_lane_map
 from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from copad_msgs_py.errors import MessageConversionError, StartupError
+from copad_msgs_py.qos import advertise, subscribe
 from copad_msgs_py.spin import run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
@@ -159,15 +161,20 @@ class FusionNode(Node):
         self._accepted: collections.deque = collections.deque()   # vehicle frames accepted in the last 1 s
         self._stamp_guard = {s: StampGuard(self.max_future_s) for s in ('vehicle', 'roadside')}
 
-        self.pub = self.create_publisher(TrackArray, 'v2x/fused/tracks', TRACKS_QOS)
+        # QoS overridable from the params file (qos_overrides.<topic>...); a peer whose QoS
+        # cannot connect is reported (copad_msgs_py.qos).
+        qos_problem = functools.partial(self._problem, reason='incompatible_qos')
+        self.pub = advertise(self, TrackArray, 'v2x/fused/tracks', TRACKS_QOS,
+                             on_incompatible=qos_problem)
         self.diag = DiagnosticsPublisher(self)
         # Raw subscriptions: every length a message claims is checked on its bytes
         # (copad_msgs_py.cdr_read) before anything is allocated; no message objects are built.
-        self.create_subscription(TrackArray, 'v2x/vehicle/tracks', self._on_vehicle, TRACKS_QOS,
-                                 raw=True)
-        self.create_subscription(TrackArray, 'v2x/infrastructure/tracks', self._on_roadside,
-                                 TRACKS_QOS, raw=True)
-        self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS, raw=True)
+        subscribe(self, TrackArray, 'v2x/vehicle/tracks', self._on_vehicle, TRACKS_QOS, raw=True,
+                  on_incompatible=qos_problem)
+        subscribe(self, TrackArray, 'v2x/infrastructure/tracks', self._on_roadside, TRACKS_QOS,
+                  raw=True, on_incompatible=qos_problem)
+        subscribe(self, LaneMap, 'v2x/map', self._on_map, MAP_QOS, raw=True,
+                  on_incompatible=qos_problem)
         self.create_timer(period, self._publish_diagnostics)
         self.get_logger().info(
             f'fusing {self.resolve_topic_name("v2x/vehicle/tracks")} + '

@@ -39,6 +39,7 @@ from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArr
 from copad_msgs_py import convert
 from copad_msgs_py.cdr import encode_prediction_array
 from copad_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.qos import advertise, subscribe
 from copad_msgs_py.spin import help_requested, run_node
 from copad_msgs_py.stamps import StampGuard
 from copad_msgs_py.stats import LatencyStats, RateMeter
@@ -205,7 +206,8 @@ class PredictorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.counts = dict(frames=0, predicted=0, skipped=0, dropped_messages=0, dropped_tracks=0,
                            bad_map=0, bad_lights=0, resets=0, model_failures=0, bad_stamps=0,
-                           invalid_outputs=0, worker_restarts=0, refused_parameters=0)
+                           invalid_outputs=0, worker_restarts=0, refused_parameters=0,
+                           incompatible_qos=0)
         self.dropped_by_reason: dict[str, int] = {}
         self.invalid_by_reason: dict[str, int] = {}
         self.last_problem = ''
@@ -236,23 +238,26 @@ class PredictorNode(Node):
         self._latest_for_markers = None
         self._closing = False
 
-        self.pub = self.create_publisher(PredictionArray, 'v2x/predictions', PREDICTIONS_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, 'v2x/predictions/markers', 10)
+        # QoS overridable from the params file (qos_overrides.<topic>...); a peer whose QoS
+        # cannot connect is counted and reported (copad_msgs_py.qos).
+        qos = dict(on_incompatible=self._qos_problem)
+        self.pub = advertise(self, PredictionArray, 'v2x/predictions', PREDICTIONS_QOS, **qos)
+        self.marker_pub = advertise(self, MarkerArray, 'v2x/predictions/markers', 10, **qos)
         self.diag = DiagnosticsPublisher(self)
         if cdr_read is not None:
             # Raw bytes: every length a message claims is checked before anything is allocated
             # (rclpy's own deserialisation allocates whatever a length field says).
-            self.create_subscription(TrackArray, 'v2x/fused/tracks', self._on_tracks_raw,
-                                     TRACKS_QOS, raw=True)
-            self.create_subscription(LaneMap, 'v2x/map', self._on_map_raw, MAP_QOS, raw=True)
-            self.create_subscription(TrafficLightArray, 'v2x/traffic_lights', self._on_lights_raw,
-                                     10, raw=True)
+            subscribe(self, TrackArray, 'v2x/fused/tracks', self._on_tracks_raw, TRACKS_QOS,
+                      raw=True, **qos)
+            subscribe(self, LaneMap, 'v2x/map', self._on_map_raw, MAP_QOS, raw=True, **qos)
+            subscribe(self, TrafficLightArray, 'v2x/traffic_lights', self._on_lights_raw, 10,
+                      raw=True, **qos)
         else:
             self.get_logger().warn('copad_msgs_py.cdr_read not available: message lengths are not '
                                    'bounded before deserialisation')
-            self.create_subscription(TrackArray, 'v2x/fused/tracks', self._on_tracks, TRACKS_QOS)
-            self.create_subscription(LaneMap, 'v2x/map', self._on_map, MAP_QOS)
-            self.create_subscription(TrafficLightArray, 'v2x/traffic_lights', self._on_lights, 10)
+            subscribe(self, TrackArray, 'v2x/fused/tracks', self._on_tracks, TRACKS_QOS, **qos)
+            subscribe(self, LaneMap, 'v2x/map', self._on_map, MAP_QOS, **qos)
+            subscribe(self, TrafficLightArray, 'v2x/traffic_lights', self._on_lights, 10, **qos)
         self.create_timer(v['diagnostics_period_s'], self._publish_diagnostics)
         # Markers are built from Python objects (slow at 100+ agents): a timer in the executor
         # thread draws the newest prediction at marker_rate_hz, so inference never waits on them.
@@ -336,6 +341,10 @@ class PredictorNode(Node):
     def _problem(self, what: str) -> None:
         self.last_problem = what
         self.get_logger().warn(what, throttle_duration_sec=2.0)
+
+    def _qos_problem(self, what: str) -> None:
+        self.counts['incompatible_qos'] += 1
+        self._problem(what)
 
     def _on_tracks_raw(self, data: bytes) -> None:
         received = time.monotonic_ns()

@@ -1,0 +1,102 @@
+"""Peers with other QoS: a best-effort tracker and a volatile map publisher, as many AV stacks
+have them. By default they cannot connect to the suite's reliable / latched subscriptions: the
+node must say so (count, log, /diagnostics, the parameter that fixes it); with the override from
+the params file they connect and the frames are fused and predicted. A bad override value stops
+the node at start-up with one line."""
+import time
+
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from copad_testing import start_fusion, start_predictor, wait_until
+
+pytestmark = pytest.mark.integration
+STEP = 100_000_000
+T0 = 1_626_155_000 * 10**9
+BEST_EFFORT = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+VOLATILE_MAP = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+
+
+def vehicle_frame(k, n=3):
+    from copad_msgs_py.arrays import TrackArrays
+    from copad_msgs_py.convert import arrays_to_track_array
+    a = TrackArrays.empty(n, stamp_ns=T0 + k * STEP, frame_id='map')
+    a.id[:] = np.arange(n, dtype=np.uint64)
+    a.source[:] = 0
+    a.type[:] = 1
+    a.sub_type[:] = 1
+    a.position[:, 0] = 419000.0 + 1.0 * k
+    a.position[:, 1] = 4730000.0 + 8.0 * np.arange(n)
+    a.velocity[:, 0] = 10.0
+    a.size[:] = (4.5, 1.9, 1.6)
+    return arrays_to_track_array(a, strict=False)
+
+
+def latest_values(collector, name):
+    from copad_msgs_py.diagnostics import values_of
+    for msg in reversed(collector.messages):
+        v = values_of(msg)
+        if name in v:
+            return v[name]
+    return None
+
+
+def test_incompatible_peers_are_reported_and_the_override_connects_them(ros_isolation,
+                                                                       ros_client):
+    from copad_msgs.msg import LaneMap, PredictionArray, TrackArray
+    from copad_msgs_py.convert import lanes_to_lane_map
+    from diagnostic_msgs.msg import DiagnosticArray
+    diag = ros_client.collect('/diagnostics', DiagnosticArray)
+    fused = ros_client.collect('/v2x/fused/tracks', TrackArray)
+    preds = ros_client.collect('/v2x/predictions', PredictionArray)
+    tracker = ros_client.publisher('/v2x/vehicle/tracks', TrackArray, BEST_EFFORT)
+    ros_client.publisher('/v2x/map', LaneMap, VOLATILE_MAP).publish(lanes_to_lane_map([], 'peer'))
+
+    # 1. defaults: both peers are refused by DDS, and the nodes say which parameter fixes it
+    fusion = start_fusion(ros_isolation, {'diagnostics_period_s': 0.2}, name='fusion_default')
+    ros_client.wait_for_diagnostics('copad_fusion')
+    assert wait_until(lambda: int((latest_values(diag, 'copad_fusion: fusion') or {})
+                      .get('reason.incompatible_qos', '0')) >= 2, 20), \
+        latest_values(diag, 'copad_fusion: fusion')
+    v = latest_values(diag, 'copad_fusion: fusion')
+    assert 'qos_overrides./v2x/' in v['last_problem'] and 'not connected' in v['last_problem']
+    for k in range(5):
+        tracker.publish(vehicle_frame(k))
+        time.sleep(0.05)
+    time.sleep(0.5)
+    assert fused.messages == [], 'a reliable subscription took best-effort frames'
+    ros_isolation.processes.stop(fusion)
+
+    # 2. the override from the command line / params file: the tracker connects, frames flow
+    #    through both nodes (the predictor's fused-tracks input overridden too, for the record)
+    over = 'qos_overrides./v2x/vehicle/tracks.subscription.reliability'
+    fusion = start_fusion(ros_isolation, {'diagnostics_period_s': 0.2, over: 'best_effort'},
+                          name='fusion_override')
+    predictor = start_predictor(ros_isolation, {
+        'checkpoint': 'none', 'min_history_steps': 2,
+        'qos_overrides./v2x/fused/tracks.subscription.depth': 5})
+    ros_client.wait_for_subscribers(tracker, timeout=30)
+    ros_client.wait_for_diagnostics('copad_fusion', 'copad_predictor', timeout=60)
+    fused.clear()
+    for k in range(20):
+        tracker.publish(vehicle_frame(k))
+        time.sleep(0.1)
+    assert wait_until(lambda: len(fused.messages) >= 10, 10), len(fused.messages)
+    assert wait_until(lambda: len(preds.messages) >= 1, 20), 'no prediction'
+    assert len(preds.messages[-1].agents) == 3
+    assert fusion.alive() and predictor.alive()
+    ros_isolation.processes.stop(fusion)
+    ros_isolation.processes.stop(predictor)
+
+
+@pytest.mark.parametrize('node', ['copad-fusion-node', 'copad-predictor-node'])
+def test_bad_qos_override_is_one_line_at_start_up(ros_isolation, node):
+    arg = 'qos_overrides./v2x/map.subscription.reliability:=sometimes'
+    extra = ['-p', 'checkpoint:=none'] if 'predictor' in node else []
+    p = ros_isolation.processes.start('bad_qos_' + node, [node, '--ros-args', '-p', arg, *extra])
+    assert p.popen.wait(60) == 2, p.output()
+    text = p.output().strip()
+    assert 'Traceback' not in text and '/v2x/map' in text and 'sometimes' in text, text
+    assert len(text.splitlines()) == 1, text
