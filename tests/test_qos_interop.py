@@ -44,7 +44,7 @@ def latest_values(collector, name):
 
 
 def test_incompatible_peers_are_reported_and_the_override_connects_them(ros_isolation,
-                                                                       ros_client):
+                                                                       ros_client, tmp_path):
     from copad_msgs.msg import LaneMap, PredictionArray, TrackArray
     from copad_msgs_py.convert import lanes_to_lane_map
     from diagnostic_msgs.msg import DiagnosticArray
@@ -71,8 +71,11 @@ def test_incompatible_peers_are_reported_and_the_override_connects_them(ros_isol
 
     # 2. the override from the command line / params file: the tracker connects, frames flow
     #    through both nodes (the predictor's fused-tracks input overridden too, for the record)
-    over = 'qos_overrides./v2x/vehicle/tracks.subscription.reliability'
-    fusion = start_fusion(ros_isolation, {'diagnostics_period_s': 0.2, over: 'best_effort'},
+    params = tmp_path / 'fusion.yaml'             # the form README and fusion.yaml show
+    params.write_text('copad_fusion:\n  ros__parameters:\n    qos_overrides:\n'
+                      '      /v2x/vehicle/tracks: {subscription: {reliability: best_effort}}\n'
+                      '      /v2x/map: {subscription: {durability: volatile}}\n')
+    fusion = start_fusion(ros_isolation, {'diagnostics_period_s': 0.2}, params_file=params,
                           name='fusion_override')
     predictor = start_predictor(ros_isolation, {
         'checkpoint': 'none', 'min_history_steps': 2,
@@ -87,6 +90,8 @@ def test_incompatible_peers_are_reported_and_the_override_connects_them(ros_isol
     assert wait_until(lambda: len(preds.messages) >= 1, 20), 'no prediction'
     assert len(preds.messages[-1].agents) == 3
     assert fusion.alive() and predictor.alive()
+    v = latest_values(diag, 'copad_fusion: fusion')     # both peers connected this time
+    assert int(v.get('reason.incompatible_qos', '0')) == 0, v
     ros_isolation.processes.stop(fusion)
     ros_isolation.processes.stop(predictor)
 

@@ -89,3 +89,8 @@ copad_fusion:
     caps.max_lane_points: 10000
     caps.max_map_points: 2000000
     caps.max_string_length: 256
+    # QoS of a topic, for peers that publish with other QoS (README "Connecting a stack with
+    # other QoS"); the names are resolved topic names. E.g. a best-effort tracker, a volatile map:
+    # qos_overrides:
+    #   /v2x/vehicle/tracks: {subscription: {reliability: best_effort}}
+    #   /v2x/map: {subscription: {durability: volatile}}

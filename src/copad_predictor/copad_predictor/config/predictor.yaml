@@ -25,3 +25,7 @@ copad_predictor:
       max_string_bytes: 256           # lane ids, frame ids, lane types...
       max_lights: 4096                # traffic lights per message
       max_map_file_mb: 128            # largest map_file read
+    # QoS of a topic, for peers with other QoS (README "Connecting a stack with other QoS"):
+    # qos_overrides:
+    #   /v2x/map: {subscription: {durability: volatile}}
+    #   /v2x/predictions: {publisher: {depth: 1}}
