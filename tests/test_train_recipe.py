@@ -27,7 +27,7 @@ def test_checkpoint_recipe_runs_every_stage_at_toy_size(tmp_path):
                STAGE6_SCENES_PER_SEED='2', STAGE7_SCENES_PER_SEED='2', PICK_VAL='2',
                WORKERS='1',
                STAGE2_EPOCHS='1', STAGE3_EPOCHS='1', STAGE4_EPOCHS='1', STAGE5_EPOCHS='1',
-               STAGE6_EPOCHS='1', STAGE7_EPOCHS='1', START_STAGE='1')
+               STAGE6_EPOCHS='1', STAGE7_EPOCHS='1', START_STAGE='1', FINAL_STAGE='7')
     for name in ('RESUME', 'INIT3', 'INIT4', 'INIT5', 'INIT6', 'INIT7'):   # a user's own settings
         env.pop(name, None)
     repo_ckpt = ROOT / 'src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt'
