@@ -42,4 +42,5 @@ def test_node_answers_help_with_its_parameters_and_starts_nothing(node):
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith(f'usage: {node}') and '\nparameters:\n' in r.stdout
     assert 'frame_id' in r.stdout and 'diagnostics_period_s' in r.stdout
+    assert 'qos_overrides.<resolved topic>.<subscription|publisher>.' in r.stdout
     assert '[INFO]' not in r.stdout + r.stderr          # no node was built

@@ -64,7 +64,13 @@ def help_page(command: str, params_file: str, doc: str, rows) -> str:
     w1 = min(max(len(r[1]) for r in rows), 24)
     table = '\n'.join(f'  {n:<{w0}}  {d:<{w1}}  {t}' for n, d, t in rows)
     return (f'usage: {command} [-h] [--ros-args -p NAME:=VALUE ... --params-file {params_file}]'
-            f'\n\n{doc.strip()}\n\nparameters:\n{table}')
+            f'\n\n{doc.strip()}\n\nparameters:\n{table}\n\n{QOS_HELP}')
+
+
+#: The QoS overrides every topic of the suite takes (copad_msgs_py.qos), for --help.
+QOS_HELP = ('QoS of every topic: qos_overrides.<resolved topic>.<subscription|publisher>.'
+            '<history|depth|reliability|durability>\n  e.g. -p qos_overrides./v2x/vehicle/tracks.'
+            'subscription.reliability:=best_effort (README "Connecting a stack with other QoS")')
 
 
 def run_node(node_factory, args=None) -> None:
