@@ -266,7 +266,13 @@ class FusionConfig:
                               sort_keys=False, default_flow_style=False)
         return ('# copad_fusion parameters (ROS 2 params file). Generated from '
                 'copad_fusion.config.FusionConfig defaults;\n# see src/copad_fusion/README.md '
-                'for the meaning of each name.\n' + body)
+                'for the meaning of each name.\n'
+                '# QoS of a topic, for peers that publish with other QoS (README "Connecting a '
+                'stack with\n# other QoS"; resolved topic names), e.g. a best-effort tracker '
+                'and a volatile map:\n'
+                '#     qos_overrides:\n'
+                '#       /v2x/vehicle/tracks: {subscription: {reliability: best_effort}}\n'
+                '#       /v2x/map: {subscription: {durability: volatile}}\n' + body)
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` (a ValueError naming the parameter and its range) on values

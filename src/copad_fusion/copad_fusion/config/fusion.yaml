@@ -1,5 +1,10 @@
 # copad_fusion parameters (ROS 2 params file). Generated from copad_fusion.config.FusionConfig defaults;
 # see src/copad_fusion/README.md for the meaning of each name.
+# QoS of a topic, for peers that publish with other QoS (README "Connecting a stack with
+# other QoS"; resolved topic names), e.g. a best-effort tracker and a volatile map:
+#     qos_overrides:
+#       /v2x/vehicle/tracks: {subscription: {reliability: best_effort}}
+#       /v2x/map: {subscription: {durability: volatile}}
 copad_fusion:
   ros__parameters:
     gate.max_distance: 4.0
@@ -89,8 +94,3 @@ copad_fusion:
     caps.max_lane_points: 10000
     caps.max_map_points: 2000000
     caps.max_string_length: 256
-    # QoS of a topic, for peers that publish with other QoS (README "Connecting a stack with
-    # other QoS"); the names are resolved topic names. E.g. a best-effort tracker, a volatile map:
-    # qos_overrides:
-    #   /v2x/vehicle/tracks: {subscription: {reliability: best_effort}}
-    #   /v2x/map: {subscription: {durability: volatile}}
