@@ -5,10 +5,12 @@ import numpy as np
 import pytest
 
 from copad_testing import pid_exists
+from copad_testing.ros import latest_status_values
 
 pytestmark = pytest.mark.integration
 STEP = 100_000_000
 T0 = 1_626_155_000 * 10**9
+FUSION_STATUS = 'copad_fusion: fusion'
 
 
 def tracks(k, ids, *, source, dx=0.0, frame_id='map', n=None):
@@ -47,14 +49,6 @@ def fusion(ros_isolation, ros_client):
 def stamp_of(m):
     return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
-
-def diag_values(diag, name='copad_fusion: fusion'):
-    from copad_msgs_py.diagnostics import values_of
-    for msg in reversed(diag.messages):
-        v = values_of(msg)
-        if name in v:
-            return v[name]
-    return None
 
 
 def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
@@ -115,7 +109,7 @@ def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
     assert node.alive(), node.output()
     fusion['diag'].wait_for(1, timeout=5, predicate=lambda m: any(
         kv.key == 'rate_limited' and int(kv.value) > 0 for s in m.status for kv in s.values))
-    values = diag_values(fusion['diag'])
+    values = latest_status_values(fusion['diag'], FUSION_STATUS)
     assert int(values['dropped_messages']) >= 2          # wrong frame id, future stamp
     assert int(values['dropped_tracks']) >= 2            # NaN, negative size, duplicates, cap
     assert int(values['rate_limited']) > 0
@@ -245,7 +239,7 @@ def test_parameters_huge_values_and_claimed_lengths(fusion, ros_client):
     fusion['diag'].wait_for(1, timeout=15, predicate=lambda m: {
         'reason.too_many_tracks', 'reason.bad_map'} <= {
         kv.key for s in m.status for kv in s.values})
-    values = diag_values(fusion['diag'])
+    values = latest_status_values(fusion['diag'], FUSION_STATUS)
     assert int(values['reason.position_out_of_range']) >= 8
     assert int(values['reason.velocity_out_of_range']) + int(values['reason.overspeed']) >= 8
     assert int(values['reason.bad_covariance']) >= 8

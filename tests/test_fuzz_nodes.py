@@ -21,7 +21,7 @@ import pytest
 from copad_testing import pid_exists, play_bag, start_fusion, start_predictor
 from copad_testing.assertions import stamp_ns
 from copad_testing.frames import make_tracks
-from copad_testing.ros import LATCHED_QOS
+from copad_testing.ros import LATCHED_QOS, latest_status_values
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 SECONDS = float(os.environ.get('COPAD_FUZZ_SECONDS', '15'))
@@ -29,6 +29,7 @@ SEED = int(os.environ.get('COPAD_FUZZ_SEED', '12'))
 STEP = 100_000_000
 SPOOF_NS = 777            # stamp mark of our own spoofed /v2x/fused/tracks frames
 X0, Y0 = 419_000.0, 4_730_000.0
+FUSION_STATUS = 'copad_fusion: fusion'
 
 
 def _rss_mb(pid, key='VmRSS'):
@@ -116,14 +117,6 @@ class Hostile:
     def lights(self):
         return bytes(self.np.integers(0, 256, self.rng.choice([1, 10, 3000]), dtype=np.uint8))
 
-
-def _diag(collector, name='copad_fusion: fusion'):
-    from copad_msgs_py.diagnostics import values_of
-    for msg in reversed(collector.messages):
-        v = values_of(msg)
-        if name in v:
-            return v[name]
-    return None
 
 
 def _check_fused(msgs):
@@ -232,7 +225,7 @@ def test_fuzz_both_nodes_with_the_sample_bag_and_hostile_input(ros_isolation, ro
 
     # --- valid input after the mix: a clean scene, vehicle + roadside at 10 Hz
     time.sleep(1.0)
-    diag_before = _diag(diag)
+    diag_before = latest_status_values(diag, FUSION_STATUS)
     n_before = len(preds.items)
     t0 = (1_626_155_000 + 100_000) * 10**9            # a fresh time, after everything sent
     ids = [11, 12, 13]
@@ -254,7 +247,8 @@ def test_fuzz_both_nodes_with_the_sample_bag_and_hostile_input(ros_isolation, ro
         p_after = [((stamp_ns(m) - t0) / STEP, len(m.agents)) for m in preds.messages[n_before:]]
         raise AssertionError(f'{exc}\nfused frames of the valid input (steps): {f_after}\n'
                              f'predictions after the mix (step, agents): {p_after}\n'
-                             f'fusion diagnostics before: {diag_before}\nafter: {_diag(diag)}\n'
+                             f'fusion diagnostics before: {diag_before}\n'
+                             f'after: {latest_status_values(diag, FUSION_STATUS)}\n'
                              f'fusion log tail:\n{fusion.output()[-1500:]}\n'
                              f'predictor log tail:\n{predictor.output()[-2500:]}') from None
     after = [c.msg for c in preds.items[n_before:]]

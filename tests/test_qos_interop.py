@@ -5,42 +5,18 @@ the params file they connect and the frames are fused and predicted. A bad overr
 the node at start-up with one line."""
 import time
 
-import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from copad_testing import start_fusion, start_predictor, wait_until
+from copad_testing import (publish_frames, start_fusion, start_predictor,
+                           straight_line_frames, wait_until)
+from copad_testing.ros import latest_status_values
 
 pytestmark = pytest.mark.integration
-STEP = 100_000_000
-T0 = 1_626_155_000 * 10**9
+FUSION_STATUS = 'copad_fusion: fusion'
 BEST_EFFORT = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 VOLATILE_MAP = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
-
-
-def vehicle_frame(k, n=3):
-    from copad_msgs_py.arrays import TrackArrays
-    from copad_msgs_py.convert import arrays_to_track_array
-    a = TrackArrays.empty(n, stamp_ns=T0 + k * STEP, frame_id='map')
-    a.id[:] = np.arange(n, dtype=np.uint64)
-    a.source[:] = 0
-    a.type[:] = 1
-    a.sub_type[:] = 1
-    a.position[:, 0] = 419000.0 + 1.0 * k
-    a.position[:, 1] = 4730000.0 + 8.0 * np.arange(n)
-    a.velocity[:, 0] = 10.0
-    a.size[:] = (4.5, 1.9, 1.6)
-    return arrays_to_track_array(a, strict=False)
-
-
-def latest_values(collector, name):
-    from copad_msgs_py.diagnostics import values_of
-    for msg in reversed(collector.messages):
-        v = values_of(msg)
-        if name in v:
-            return v[name]
-    return None
 
 
 def test_incompatible_peers_are_reported_and_the_override_connects_them(ros_isolation,
@@ -57,14 +33,12 @@ def test_incompatible_peers_are_reported_and_the_override_connects_them(ros_isol
     # 1. defaults: both peers are refused by DDS, and the nodes say which parameter fixes it
     fusion = start_fusion(ros_isolation, {'diagnostics_period_s': 0.2}, name='fusion_default')
     ros_client.wait_for_diagnostics('copad_fusion')
-    assert wait_until(lambda: int((latest_values(diag, 'copad_fusion: fusion') or {})
+    assert wait_until(lambda: int((latest_status_values(diag, FUSION_STATUS) or {})
                       .get('reason.incompatible_qos', '0')) >= 2, 20), \
-        latest_values(diag, 'copad_fusion: fusion')
-    v = latest_values(diag, 'copad_fusion: fusion')
+        latest_status_values(diag, FUSION_STATUS)
+    v = latest_status_values(diag, FUSION_STATUS)
     assert 'qos_overrides./v2x/' in v['last_problem'] and 'not connected' in v['last_problem']
-    for k in range(5):
-        tracker.publish(vehicle_frame(k))
-        time.sleep(0.05)
+    publish_frames(tracker, straight_line_frames(5, ids=[0, 1, 2]), period_s=0.05)
     time.sleep(0.5)
     assert fused.messages == [], 'a reliable subscription took best-effort frames'
     ros_isolation.processes.stop(fusion)
@@ -83,14 +57,12 @@ def test_incompatible_peers_are_reported_and_the_override_connects_them(ros_isol
     ros_client.wait_for_subscribers(tracker, timeout=30)
     ros_client.wait_for_diagnostics('copad_fusion', 'copad_predictor', timeout=60)
     fused.clear()
-    for k in range(20):
-        tracker.publish(vehicle_frame(k))
-        time.sleep(0.1)
+    publish_frames(tracker, straight_line_frames(20, ids=[0, 1, 2]))
     assert wait_until(lambda: len(fused.messages) >= 10, 10), len(fused.messages)
     assert wait_until(lambda: len(preds.messages) >= 1, 20), 'no prediction'
     assert len(preds.messages[-1].agents) == 3
     assert fusion.alive() and predictor.alive()
-    v = latest_values(diag, 'copad_fusion: fusion')     # both peers connected this time
+    v = latest_status_values(diag, FUSION_STATUS)     # both peers connected this time
     assert int(v.get('reason.incompatible_qos', '0')) == 0, v
     ros_isolation.processes.stop(fusion)
     ros_isolation.processes.stop(predictor)

@@ -10,7 +10,8 @@ available in every test:
 Helpers: :func:`start_fusion`, :func:`start_predictor`, :func:`play_bag`, :func:`sample_bag`,
 :func:`make_tracks`, :func:`straight_line_frames`, :func:`publish_frames`; assertions
 :func:`assert_every_agent_predicted`, :func:`assert_probabilities_sum_to_one`,
-:func:`assert_latency_within`; metrics :func:`prediction_metrics`. See the README section
+:func:`assert_latency_within`; metrics :func:`prediction_metrics`; the newest /diagnostics values
+of a status :func:`latest_status_values`. See the README section
 "Testing your stack against CoPAD".
 """
 from copad_testing.isolation import (DomainLease, ManagedProcess, ProcessGroup,  # noqa: F401

@@ -182,6 +182,17 @@ class RosTestNode:
         self.close()
 
 
+def latest_status_values(collector: TopicCollector, name: str) -> dict | None:
+    """The key/values of the newest ``/diagnostics`` status called ``name`` (e.g.
+    ``'copad_fusion: fusion'``) among a collector's messages, as strings; None if none yet."""
+    from copad_msgs_py.diagnostics import values_of
+    for msg in reversed(collector.messages):
+        v = values_of(msg)
+        if name in v:
+            return v[name]
+    return None
+
+
 def predictor_topics(ros_client, markers: bool = False) -> dict:
     """What a test of copad-predictor-node listens to and feeds: collectors of
     ``/v2x/predictions`` ('preds'), ``/diagnostics`` ('diag') and, with ``markers``, the RViz
