@@ -21,12 +21,14 @@ def test_cv_fallback_predicts_every_agent_then_stops_on_sigterm(ros_isolation, r
     wait_predictor_ready(ros_client, t)
     frames = straight_line_frames(6, [11, 12, 13], source=3)
     publish_frames(t['pub'], frames)
-    t['preds'].wait_for(1, timeout=10, predicate=lambda m: len(m.agents) == 3)
-    time.sleep(0.3)
+    # the prediction of the last frame (a fixed 0.3 s wait for it failed once under CI load)
+    t['preds'].wait_for(1, timeout=10, predicate=lambda m: len(m.agents) == 3
+                        and stamp_ns(m) == stamp_ns(frames[-1]))
     preds = t['preds'].messages
     assert_every_agent_predicted(preds, frames)
     assert_probabilities_sum_to_one(preds)
     last = preds[-1]
+    assert stamp_ns(last) == stamp_ns(frames[-1])
     assert last.model == 'constant_velocity'
     # 10 m/s along x: the 50th point (5 s) lies 50 m ahead of the last observed position
     end = last.agents[0].modes[0].positions[-1]
