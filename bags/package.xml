@@ -9,6 +9,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>copad_msgs</exec_depend>
   <exec_depend>copad_dataset</exec_depend>
+  <exec_depend>copad_msgs_py</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>

@@ -93,7 +93,7 @@ class Player:
     """Plays ``bags`` (paths) with ``options``; :meth:`run` blocks until done or stopped."""
 
     def __init__(self, bags, options: PlayOptions | None = None, stop=None, log=None):
-        from .rosutil import StopFlag
+        from copad_msgs_py.stop import StopRequest
         self.paths = [Path(p) for p in bags]
         if not self.paths:
             raise BagError('no bag given')
@@ -104,7 +104,7 @@ class Player:
             raise BagError(f'--start must be >= 0 s (got {self.opt.start_s})')
         if self.opt.clock_hz is not None and not self.opt.clock_hz > 0:
             raise BagError(f'--clock rate must be > 0 Hz (got {self.opt.clock_hz})')
-        self.stop = stop or StopFlag()
+        self.stop = stop or StopRequest()
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self.topic_types: dict[str, str] = {}
         self.topic_qos: dict[str, list] = {}
@@ -368,8 +368,8 @@ def _prefetch(iterable, stop, size: int = 2000):
 
 def play(bags, options: PlayOptions | None = None, summary_json: str | None = None) -> PlaySummary:
     """Play and print the summary (and write it as JSON to ``summary_json`` when given)."""
-    from .rosutil import StopFlag
-    stop = StopFlag().install()
+    from copad_msgs_py.stop import StopRequest
+    stop = StopRequest().install()
     try:
         player = Player(bags, options, stop=stop)
         summary = player.run()

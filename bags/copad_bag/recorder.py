@@ -69,7 +69,7 @@ def parse_types(items) -> dict:
 class Recorder:
     def __init__(self, topic_names, out, options: RecordOptions | None = None, stop=None,
                  log=None):
-        from .rosutil import StopFlag
+        from copad_msgs_py.stop import StopRequest
         self.topics = list(dict.fromkeys(topic_names))
         if not self.topics:
             raise BagError('no topic to record')
@@ -87,7 +87,7 @@ class Recorder:
             raise BagError('type(s) not in the typestore (ROS 2 Jazzy + copad_msgs): '
                            + ', '.join(f'{t}={ty}' for t, ty in unknown.items()))
         check_target(self.out, self.opt.force)
-        self.stop = stop or StopFlag()
+        self.stop = stop or StopRequest()
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self.counts: dict[str, int] = {}
         self._subs = {}
@@ -193,8 +193,8 @@ class Recorder:
 
 
 def record(topic_names, out, options: RecordOptions | None = None) -> RecordSummary:
-    from .rosutil import StopFlag
-    stop = StopFlag().install()
+    from copad_msgs_py.stop import StopRequest
+    stop = StopRequest().install()
     try:
         summary = Recorder(topic_names, out, options, stop=stop).run()
     finally:

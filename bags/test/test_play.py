@@ -63,8 +63,11 @@ def test_play_delivers_every_message_in_order(ros_isolation, ros_client, tiny_ba
     bag_t = np.array([ts for ts, _ in expected[T.VEHICLE_TRACKS]])
     gap_wall, gap_bag = np.median(np.diff(recv)) / 1e9, np.median(np.diff(bag_t)) / 1e9
     assert gap_wall == pytest.approx(gap_bag / 5, rel=0.15), (gap_wall, gap_bag)
+    # Each frame's lateness against the bag schedule, measured from the median lateness (not
+    # from the first frame, whose own delay would shift every other frame's error).
     err = (recv - recv[0]) - (bag_t - bag_t[0]) / 5
-    assert np.percentile(np.abs(err), 90) < 30e6          # 30 ms, loose for 2 shared cores
+    err = err - np.median(err)
+    assert np.percentile(np.abs(err), 90) < 30e6, err     # 30 ms, loose for 2 shared cores
 
 
 SIM_NODE = '''

@@ -6,6 +6,7 @@
   <description>copad-launch: starts the CoPAD nodes as supervised child processes (ROS launch file included).</description>
   <maintainer email="copad-dev@example.org">CoPAD developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>copad_msgs_py</exec_depend>
   <exec_depend>copad_fusion</exec_depend>
   <exec_depend>copad_predictor</exec_depend>
   <test_depend>python3-pytest</test_depend>

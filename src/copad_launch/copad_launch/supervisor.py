@@ -21,6 +21,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from copad_msgs_py.stop import StopRequest
+
 _PR_SET_PDEATHSIG = 1
 COLORS = ('\033[36m', '\033[35m', '\033[33m', '\033[32m', '\033[34m', '\033[31m')
 RESET = '\033[0m'
@@ -35,18 +37,23 @@ def resolve_executable(name: str) -> str:
     return str(beside) if beside.exists() else name
 
 
+def _load_prctl():
+    try:
+        return ctypes.CDLL('libc.so.6', use_errno=True).prctl
+    except OSError:                   # not glibc Linux: no parent-death signal
+        return None
+
+
+# Looked up once, here in the parent: the child runs only this function pointer between fork and
+# exec (a dlopen there could deadlock on a loader lock another thread held at the fork).
+_PRCTL = _load_prctl()
+
+
 def set_parent_death_signal() -> None:
     """(In a child, between fork and exec.) SIGTERM this process when its parent dies, even by
     SIGKILL (Linux ``prctl(PR_SET_PDEATHSIG)``)."""
-    try:
-        ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
-
-
-def _child_setup() -> None:
-    os.setpgid(0, 0)                  # own process group: signals reach its whole tree
-    set_parent_death_signal()
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 @dataclass
@@ -96,7 +103,8 @@ class Supervisor:
         self.out = out or sys.stdout
         self.color = self.out.isatty() if color is None else color
         self.on_tick = on_tick
-        self._stop = threading.Event()
+        # Not a threading.Event: SIGINT/SIGTERM set it (see copad_msgs_py.stop for why).
+        self._stop = StopRequest()
         self._lock = threading.Lock()
         self.width = max((len(s.name) for s in specs), default=0)
 
@@ -124,7 +132,9 @@ class Supervisor:
         env.setdefault('PYTHONUNBUFFERED', '1')
         child.popen = subprocess.Popen(child.spec.argv, stdout=subprocess.PIPE,
                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                       preexec_fn=_child_setup)
+                                       # own process group: signals reach its whole tree
+                                       process_group=0,
+                                       preexec_fn=set_parent_death_signal)
         child.reader = threading.Thread(target=self._pump, args=(index, child, child.popen.stdout),
                                         daemon=True)
         child.reader.start()
@@ -135,10 +145,9 @@ class Supervisor:
 
     def run(self) -> int:
         """Start all children and supervise them. Returns 0 if nothing failed, else 1."""
-        # Signals can only be caught in the main thread (tests drive run() from another one).
-        in_main = threading.current_thread() is threading.main_thread()
-        old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)} \
-            if in_main else {}
+        # Signals can only be caught in the main thread (tests drive run() from another one);
+        # install() is a no-op elsewhere.
+        self._stop.install()
         try:
             t0 = time.monotonic()
             for i, child in enumerate(self.children):
@@ -154,8 +163,7 @@ class Supervisor:
                 self._stop.wait(0.1)
         finally:
             self.stop_all()
-            for s, h in old.items():
-                signal.signal(s, h)
+            self._stop.restore()
         return 1 if any(c.failed for c in self.children) else 0
 
     def _tick(self) -> bool:
