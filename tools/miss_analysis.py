@@ -120,7 +120,7 @@ def analyse(args) -> list[dict]:
                     rows.append({
                         'scene': sid, 'junction': junction,
                         'manoeuvre': manoeuvre(hp[n], hv[n], tgt[b, n], h),
-                        'fde': float(d[k]), 'along': float(e[0] * c + e[1] * s),
+                        'best_mode': k, 'fde': float(d[k]), 'along': float(e[0] * c + e[1] * s),
                         'across': float(-e[0] * s + e[1] * c),
                         'best_mode_prob': float(probs[b, n, k]),
                         'top_mode_is_best': bool(probs[b, n].argmax() == k),
@@ -165,6 +165,9 @@ def tables(rows: list[dict]) -> str:
                    + ', '.join(f'{m} {cnt[m]}' for m in MANOEUVRES if cnt[m]) + ' |')
     lon = sum(abs(r['along']) > abs(r['across']) for r in misses)
     ahead = sum(r['along'] > 0 and abs(r['along']) > abs(r['across']) for r in misses)
+    use = Counter(r['best_mode'] for r in rows)
+    out += ['', 'Which of the K modes is the best one (the model\'s mode index, before ordering by '
+            'probability): ' + ', '.join(f'mode {k} {use[k]}' for k in sorted(use)) + '.']
     behind = sum(r['all_modes_behind'] for r in misses)
     before = sum(r['all_modes_ahead'] for r in misses)
     out += ['', f'Of all misses, {lon} ({lon / max(len(misses), 1):.0%}) are longitudinal (the best '
