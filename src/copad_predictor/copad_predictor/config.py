@@ -31,7 +31,7 @@ class ConfigMismatchError(ValueError):
 #: what a stored model computes, with the value that reproduces the training before they
 #: existed: a stored config without one of them has that value (any other missing field is an
 #: error, ``CoPADConfig.from_dict``).
-ADDED_TRAINING_FIELDS: dict[str, Any] = {'best_mode_by': 'path'}
+ADDED_TRAINING_FIELDS: dict[str, Any] = {'best_mode_by': 'path', 'endpoint_loss_weight': 0.0}
 
 
 @dataclass
@@ -90,6 +90,10 @@ class CoPADConfig:
     best_mode_by: str = 'path'
     anchor_loss_weight: float = 1.0  # alpha of equation 7
     huber_delta: float = 1.0         # [m] of the anchor Huber loss
+    # Ours (0 = the paper's loss): weight of a Huber term (same delta) on the winner mode's final
+    # trajectory at its last valid step. minFDE and MR judge only that point, and the Laplace
+    # NLL divides its error by the endpoint's scale, the largest of the path (loss.py).
+    endpoint_loss_weight: float = 0.0
 
     # ------------------------------------------------------------------ data pipeline
     map_radius: float = 50.0         # [m] lane vectors kept within this distance of an agent

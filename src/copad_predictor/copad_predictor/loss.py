@@ -49,7 +49,7 @@ def best_mode(loc: torch.Tensor, y: torch.Tensor, valid: torch.Tensor, by: str =
 
 
 def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> dict:
-    """Returns dict(loss, reg, cls, anchor) of scalars and ``num_agents`` (int)."""
+    """Returns dict(loss, reg, cls, anchor, endpoint) of scalars and ``num_agents`` (int)."""
     y, valid = local_targets(batch)
     has = valid.any(dim=-1)                                                    # (B, N)
     zero = out['loc'].sum() * 0.0                                              # keeps the graph
@@ -82,6 +82,13 @@ def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> 
         av = valid[:, steps_idx].to(anc.dtype)                                 # (M, A)
         hub = F.huber_loss(anc, gt, reduction='none', delta=cfg.huber_delta).sum(dim=-1)
         anchor = (hub * av).sum() / av.sum().clamp(min=1.0)
-    loss = reg + cls + cfg.anchor_loss_weight * anchor
+    endpoint = zero
+    if cfg.endpoint_loss_weight:
+        # the winner's final trajectory (not its anchor) at each agent's last valid step
+        last = valid.shape[-1] - 1 - valid.flip(-1).to(torch.int8).argmax(dim=-1)   # (M,)
+        end_pred, end_gt = loc_b[ar, last], y[ar, last]                        # (M, 2)
+        endpoint = F.huber_loss(end_pred, end_gt, reduction='none',
+                                delta=cfg.huber_delta).sum(dim=-1).mean()
+    loss = reg + cls + cfg.anchor_loss_weight * anchor + cfg.endpoint_loss_weight * endpoint
     return {'loss': loss, 'reg': reg.detach(), 'cls': cls.detach(),
-            'anchor': anchor.detach(), 'num_agents': m}
+            'anchor': anchor.detach(), 'endpoint': endpoint.detach(), 'num_agents': m}

@@ -110,3 +110,23 @@ def test_endpoint_winner_changes_which_mode_is_regressed(tiny):
     assert float(end['reg']) == pytest.approx(2 * math.log(2.0) + 1.0, abs=1e-5)
     with pytest.raises(ValueError, match='best_mode_by'):
         tiny(best_mode_by='final')
+
+
+@pytest.mark.parametrize('heading', [0.0, 1.3])
+def test_endpoint_term_hand_computed(tiny, heading):
+    """endpoint_loss_weight: Huber of the winner's trajectory at the last valid step (0 by
+    default, so the paper's loss is unchanged)."""
+    batch, out = _one_agent_batch(heading)
+    base = copad_loss(out, batch, tiny(num_modes=2))
+    assert float(base['endpoint']) == 0.0
+    # the winner (mode 0) ends 3 m off along x, its anchors untouched; the last step is valid
+    out['loc'][0, 0, 0, -1] += torch.tensor([3.0, 0.0])
+    cfg = tiny(num_modes=2, endpoint_loss_weight=2.0)
+    res = copad_loss(out, batch, cfg)
+    assert float(res['endpoint']) == pytest.approx(3.0 - 0.5, abs=1e-5)     # Huber(3), delta 1
+    assert float(res['loss']) == pytest.approx(
+        float(res['reg'] + res['cls'] + res['anchor'] + 2.0 * res['endpoint']), abs=1e-5)
+    # with the final step missing, the last valid step (49th) is scored: on target there
+    batch.target_valid[0, 0, -1] = False
+    res = copad_loss(out, batch, cfg)
+    assert float(res['endpoint']) == pytest.approx(0.0, abs=1e-5)
