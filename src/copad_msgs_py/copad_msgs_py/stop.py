@@ -7,16 +7,19 @@ lock. ``Event.set()`` in the handler then waits for a lock its own thread holds,
 was seen once as ``copad-launch`` ignoring a SIGTERM in CI (its children kept running).
 
 Here the handler takes no lock: it sets a plain attribute and writes one byte to a self-pipe, and
-:meth:`StopRequest.wait` is a ``select()`` on that pipe. A signal during the ``select()``
-interrupts it, the handler writes the byte, and the retried ``select()`` (PEP 475) returns at
-once. ``set()`` from another thread wakes a waiter the same way.
+:meth:`StopRequest.wait` is a ``poll()`` on that pipe (poll, not select: a node's process holds
+many sockets, and select() cannot watch a descriptor numbered 1024 or more). A signal during the
+``poll()`` interrupts it, the handler writes the byte, and the retried ``poll()`` (PEP 475)
+returns at once. ``set()`` from another thread wakes a waiter the same way.
 """
 from __future__ import annotations
 
+import math
 import os
 import select
 import signal
 import threading
+import time
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -33,6 +36,8 @@ class StopRequest:
         self._read_fd, self._write_fd = os.pipe()
         os.set_blocking(self._read_fd, False)
         os.set_blocking(self._write_fd, False)
+        self._poller = select.poll()
+        self._poller.register(self._read_fd, select.POLLIN)
         self._old: dict[int, object] = {}
 
     # -- the flag ----------------------------------------------------------------------
@@ -48,11 +53,16 @@ class StopRequest:
 
     def wait(self, timeout: float | None = None) -> bool:
         """Sleep until set or ``timeout`` seconds passed; returns :meth:`is_set`."""
-        if not self._flag:
-            try:
-                select.select([self._read_fd], [], [], timeout)
-            except (OSError, ValueError):       # closed under us: behave like a timeout
-                pass
+        if self._flag:
+            return True
+        if self._read_fd < 0:                   # closed: nothing can wake it, sleep it out
+            time.sleep(timeout or 0.0)
+            return self._flag
+        ms = None if timeout is None else max(0, math.ceil(timeout * 1000))
+        try:
+            self._poller.poll(ms)
+        except (OSError, ValueError):           # closed under us: behave like a timeout
+            pass
         return self._flag
 
     # -- signals -----------------------------------------------------------------------
