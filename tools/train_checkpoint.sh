@@ -21,13 +21,20 @@
 #      STAGE6_SCENES_PER_SEED train scenes each in $DATA4, seed 27 also 100 val scenes that pick
 #      the best epoch), the winner mode by its endpoint, cosine over STAGE6_EPOCHS from lr 1e-4,
 #      at most STAGE6_MIN minutes;
-#   8. export the best epoch of stage 6 (safetensors weights + JSON config) and evaluate it
+#   8. stage 7: a warm restart from stage 6's best epoch on NEW scenes (seeds 30, 31, 32:
+#      STAGE7_SCENES_PER_SEED train scenes each in $DATA5, seed 30 also 100 val scenes that pick
+#      the best epoch), the winner mode by its endpoint, plus the endpoint loss term
+#      (endpoint_loss_weight=1.0, MODEL.md), cosine over STAGE7_EPOCHS from lr 1e-4, at most
+#      STAGE7_MIN minutes;
+#   9. export the best epoch of stage 7 (safetensors weights + JSON config) and evaluate it
 #      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths, on seed 21's val split).
 # START_STAGE=3 INIT3=CKPT runs stages 3 and 4 (and the export) only, from the weights CKPT (the
 # shipped stage-3 run started from the exported fp16 stage-2 checkpoint that way); START_STAGE=4
 # runs stages 4 to 6 from INIT4 (default stage 3's best.pt); START_STAGE=5 runs stages 5 and 6
-# from INIT5 (default stage 4's best.pt); START_STAGE=6 runs stage 6 alone from INIT6 (default
-# stage 5's best.pt; the shipped stage-6 run started from the exported stage-5 checkpoint).
+# from INIT5 (default stage 4's best.pt); START_STAGE=6 runs stages 6 and 7 from INIT6 (default
+# stage 5's best.pt; the stage-6 run started from the exported stage-5 checkpoint); START_STAGE=7
+# runs stage 7 alone from INIT7 (default stage 6's best.pt; the shipped stage-7 run started from
+# the exported stage-6 checkpoint).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
@@ -57,11 +64,17 @@ STAGE6=${STAGE6:-build/train_stage6}
 STAGE6_SCENES_PER_SEED=${STAGE6_SCENES_PER_SEED:-3000}
 STAGE6_EPOCHS=${STAGE6_EPOCHS:-2}
 STAGE6_MIN=${STAGE6_MIN:-75}
+DATA5=${DATA5:-.data/sim5}
+STAGE7=${STAGE7:-build/train_stage7}
+STAGE7_SCENES_PER_SEED=${STAGE7_SCENES_PER_SEED:-3000}
+STAGE7_EPOCHS=${STAGE7_EPOCHS:-2}
+STAGE7_MIN=${STAGE7_MIN:-75}
 START_STAGE=${START_STAGE:-1}
 INIT3=${INIT3:-$STAGE2/best.pt}
 INIT4=${INIT4:-$STAGE3/best.pt}
 INIT5=${INIT5:-$STAGE4/best.pt}
 INIT6=${INIT6:-$STAGE5/best.pt}
+INIT7=${INIT7:-$STAGE6/best.pt}
 CONFIG=src/copad_predictor/copad_predictor/config/shipped_compact.yaml
 # Where the preprocessing caches go, where the exported checkpoint is written and where its
 # evaluation goes (a smoke run of the recipe points all three elsewhere).
@@ -122,10 +135,17 @@ warm_restart "$DATA3" "$STAGE5" "$INIT5" 1e-4 11 "$STAGE5_EPOCHS" "$STAGE5_MIN" 
   best_mode_by=endpoint
 fi
 # Stage 6: new scenes (seeds 27-29), warm restart from stage 5, winner mode by its endpoint.
+if [ "$START_STAGE" -le 6 ]; then
 scenes "$DATA4" "$STAGE6_SCENES_PER_SEED" "$PICK_VAL" 27 28 29
 warm_restart "$DATA4" "$STAGE6" "$INIT6" 1e-4 12 "$STAGE6_EPOCHS" "$STAGE6_MIN" "$CACHE/cache_stage6" \
   best_mode_by=endpoint
-.venv/bin/python tools/export_checkpoint.py "$STAGE6/best.pt" "$SHIPPED"
+fi
+# Stage 7: new scenes (seeds 30-32), warm restart from stage 6, winner mode by its endpoint,
+# and the endpoint term of the loss.
+scenes "$DATA5" "$STAGE7_SCENES_PER_SEED" "$PICK_VAL" 30 31 32
+warm_restart "$DATA5" "$STAGE7" "$INIT7" 1e-4 13 "$STAGE7_EPOCHS" "$STAGE7_MIN" "$CACHE/cache_stage7" \
+  best_mode_by=endpoint endpoint_loss_weight=1.0
+.venv/bin/python tools/export_checkpoint.py "$STAGE7/best.pt" "$SHIPPED"
 # Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
 # as the val split made together with the train scenes (other targets, other constant-velocity
 # errors); the model card says which split each figure is from.
