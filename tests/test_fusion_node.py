@@ -4,13 +4,13 @@ import time
 import numpy as np
 import pytest
 
+from copad_msgs_py.diagnostics import FUSION_STATUS
 from copad_testing import pid_exists
 from copad_testing.ros import latest_status_values
 
 pytestmark = pytest.mark.integration
 STEP = 100_000_000
 T0 = 1_626_155_000 * 10**9
-FUSION_STATUS = 'copad_fusion: fusion'
 
 
 def tracks(k, ids, *, source, dx=0.0, frame_id='map', n=None):
@@ -50,7 +50,6 @@ def stamp_of(m):
     return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
-
 def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
     from copad_msgs.msg import Track
     out, veh, road, node = fusion['out'], fusion['veh'], fusion['road'], fusion['node']
@@ -81,7 +80,7 @@ def test_fuses_pairs_degrades_on_silent_roadside_and_survives_bad_input(fusion):
     assert all(len(m.tracks) == 3 for m in got[-5:])
     assert all(t.source == Track.SOURCE_VEHICLE for t in got[-1].tracks)
     v = fusion['diag'].wait_for(1, timeout=5, predicate=lambda m: any(
-        s.name == 'copad_fusion: fusion' and 'roadside silent' in s.message for s in m.status))
+        s.name == FUSION_STATUS and 'roadside silent' in s.message for s in m.status))
     assert v
 
     # bad and hostile input: NaN, absurd sizes, duplicates, empty, wrong frame, future stamp,

@@ -18,6 +18,7 @@ import time
 import numpy as np
 import pytest
 
+from copad_msgs_py.diagnostics import FUSION_STATUS
 from copad_testing import pid_exists, play_bag, start_fusion, start_predictor
 from copad_testing.assertions import stamp_ns
 from copad_testing.frames import make_tracks
@@ -29,7 +30,6 @@ SEED = int(os.environ.get('COPAD_FUZZ_SEED', '12'))
 STEP = 100_000_000
 SPOOF_NS = 777            # stamp mark of our own spoofed /v2x/fused/tracks frames
 X0, Y0 = 419_000.0, 4_730_000.0
-FUSION_STATUS = 'copad_fusion: fusion'
 
 
 def _rss_mb(pid, key='VmRSS'):
@@ -116,7 +116,6 @@ class Hostile:
 
     def lights(self):
         return bytes(self.np.integers(0, 256, self.rng.choice([1, 10, 3000]), dtype=np.uint8))
-
 
 
 def _check_fused(msgs):

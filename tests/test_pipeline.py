@@ -3,6 +3,7 @@ import time
 
 import pytest
 
+from copad_msgs_py.diagnostics import FUSION_STATUS
 from copad_testing import (assert_every_agent_predicted, assert_probabilities_sum_to_one,
                            pid_exists, play_bag, start_fusion, start_predictor)
 from copad_testing.assertions import stamp_ns
@@ -33,7 +34,7 @@ def test_sample_bag_cooperative_then_roadside_silenced(ros_isolation, ros_client
     silent = play_bag(ros_isolation, rate=2.0, start=12.0,
                       topics=[VEHICLE, '/v2x/map', '/v2x/traffic_lights'], name='play_vehicle_only')
     degraded = diag.wait_for(1, timeout=30, predicate=lambda m: any(
-        s.name == 'copad_fusion: fusion' and 'roadside silent' in s.message for s in m.status),
+        s.name == FUSION_STATUS and 'roadside silent' in s.message for s in m.status),
         what='degraded mode reported by copad_fusion')
     assert degraded
     assert silent.popen.wait(60) == 0, silent.output()

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from copad_msgs_py.diagnostics import PREDICTION_STATUS
 from copad_testing import (predictor_topics, wait_predictor_ready, wait_until,
                            assert_probabilities_sum_to_one, make_tracks, publish_frames,
                            start_predictor, straight_line_frames)
@@ -17,7 +18,7 @@ from copad_testing.assertions import stamp_ns
 pytestmark = pytest.mark.integration
 STEP = 100_000_000
 T0 = 1_626_155_000 * 10**9
-STATUS = 'copad_predictor: prediction'
+STATUS = PREDICTION_STATUS
 #: Peak RSS a constant-velocity predictor may reach on any of these inputs (it idles at ~0.2 GB;
 #: the hostile inputs cost 1.2 to 3+ GB before the fixes).
 MAX_PEAK_RSS_KB = 900_000

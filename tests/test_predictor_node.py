@@ -4,6 +4,7 @@ import time
 import numpy as np
 import pytest
 
+from copad_msgs_py.diagnostics import PREDICTION_STATUS
 from copad_testing.assertions import stamp_ns
 from copad_testing import (predictor_topics, wait_predictor_ready,
                            assert_every_agent_predicted, assert_probabilities_sum_to_one,
@@ -72,7 +73,7 @@ def test_bad_messages_on_every_input_do_not_stop_the_node(ros_isolation, ros_cli
                         and len(m.agents) == 2)
     assert node.alive(), node.output()
     # the map and the lights are refused on their own subscriptions, maybe after the last frame
-    name = 'copad_predictor: prediction'
+    name = PREDICTION_STATUS
     t['diag'].wait_for(1, timeout=10, what='both refusals counted', predicate=lambda m: (
         name in values_of(m) and int(values_of(m)[name].get('bad_map', 0)) >= 1
         and int(values_of(m)[name].get('bad_lights', 0)) >= 1))

@@ -8,12 +8,12 @@ import time
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from copad_msgs_py.diagnostics import FUSION_STATUS
 from copad_testing import (publish_frames, start_fusion, start_predictor,
                            straight_line_frames, wait_until)
 from copad_testing.ros import latest_status_values
 
 pytestmark = pytest.mark.integration
-FUSION_STATUS = 'copad_fusion: fusion'
 BEST_EFFORT = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 VOLATILE_MAP = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)

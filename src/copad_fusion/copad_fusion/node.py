@@ -26,7 +26,7 @@ from copad_msgs.msg import LaneMap, TrackArray
 from copad_msgs_py import convert
 from copad_msgs_py.arrays import NO_TRACK, TrackArrays
 from copad_msgs_py.cdr_read import Limits, decode_track_array, encode_track_array, scan_lane_map
-from copad_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.diagnostics import ERROR, FUSION_STATUS, OK, WARN, DiagnosticsPublisher
 from copad_msgs_py.errors import MessageConversionError, StartupError
 from copad_msgs_py.qos import advertise, subscribe
 from copad_msgs_py.spin import run_node
@@ -424,7 +424,7 @@ class FusionNode(Node):
                       latency_p50_ms=lat['p50_ms'], latency_p99_ms=lat['p99_ms'],
                       last_problem=self.last_problem, **self.counts,
                       **{f'reason.{k}': v for k, v in sorted(self.reasons.items())})
-        statuses.append(self.diag.status('copad_fusion: fusion', level, message, values,
+        statuses.append(self.diag.status(FUSION_STATUS, level, message, values,
                                          hardware_id='copad_fusion'))
         self.diag.publish(statuses)
 

@@ -4,6 +4,10 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+#: The main status of each node (its counters and last problem): published by the nodes, read by
+#: tests and by a stack's monitoring.
+FUSION_STATUS = 'copad_fusion: fusion'
+PREDICTION_STATUS = 'copad_predictor: prediction'
 
 
 class DiagnosticsPublisher:

@@ -38,7 +38,7 @@ from visualization_msgs.msg import MarkerArray
 from copad_msgs.msg import LaneMap, PredictionArray, TrackArray, TrafficLightArray
 from copad_msgs_py import convert
 from copad_msgs_py.cdr import encode_prediction_array
-from copad_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
+from copad_msgs_py.diagnostics import OK, PREDICTION_STATUS, WARN, DiagnosticsPublisher
 from copad_msgs_py.qos import advertise, subscribe
 from copad_msgs_py.spin import help_requested, run_node
 from copad_msgs_py.stamps import StampGuard
@@ -584,7 +584,7 @@ class PredictorNode(Node):
                     values.setdefault(str(k), val)
             except Exception as exc:  # noqa: BLE001 - diagnostics must not fail with it
                 values['forecaster_stats_error'] = f'{type(exc).__name__}: {exc}'
-        self.diag.publish([self.diag.status('copad_predictor: prediction', level, message, values,
+        self.diag.publish([self.diag.status(PREDICTION_STATUS, level, message, values,
                                             hardware_id='copad_predictor')])
 
     def close(self) -> None:

@@ -184,7 +184,8 @@ class RosTestNode:
 
 def latest_status_values(collector: TopicCollector, name: str) -> dict | None:
     """The key/values of the newest ``/diagnostics`` status called ``name`` (e.g.
-    ``'copad_fusion: fusion'``) among a collector's messages, as strings; None if none yet."""
+    ``copad_msgs_py.diagnostics.FUSION_STATUS``) among a collector's messages, as strings;
+    None if none yet."""
     from copad_msgs_py.diagnostics import values_of
     for msg in reversed(collector.messages):
         v = values_of(msg)
