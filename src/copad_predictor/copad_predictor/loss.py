@@ -35,13 +35,17 @@ def local_targets(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
     return y, valid
 
 
+def last_valid_step(valid: torch.Tensor) -> torch.Tensor:
+    """valid (M, F) bool, each row with a valid step -> (M,) index of its last valid step."""
+    return valid.shape[-1] - 1 - valid.flip(-1).to(torch.int8).argmax(dim=-1)
+
+
 def best_mode(loc: torch.Tensor, y: torch.Tensor, valid: torch.Tensor, by: str = 'path'):
     """loc (M,K,F,2), y (M,F,2), valid (M,F) -> best index (M,), distance (M,K): the mean L2
     over the valid steps (``by='path'``) or the L2 at the last valid step (``'endpoint'``)."""
     l2 = (loc - y[:, None]).norm(dim=-1) * valid[:, None].to(loc.dtype)      # (M, K, F)
     if by == 'endpoint':
-        f = valid.shape[-1]
-        last = f - 1 - valid.flip(-1).to(torch.int8).argmax(dim=-1)          # (M,) last valid
+        last = last_valid_step(valid)                                          # (M,)
         dist = l2.gather(-1, last[:, None, None].expand(-1, l2.shape[1], 1)).squeeze(-1)
     else:
         dist = l2.sum(dim=-1) / valid.sum(dim=-1, keepdim=True).clamp(min=1).to(loc.dtype)
@@ -85,7 +89,7 @@ def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> 
     endpoint = zero
     if cfg.endpoint_loss_weight:
         # the winner's final trajectory (not its anchor) at each agent's last valid step
-        last = valid.shape[-1] - 1 - valid.flip(-1).to(torch.int8).argmax(dim=-1)   # (M,)
+        last = last_valid_step(valid)                                          # (M,)
         end_pred, end_gt = loc_b[ar, last], y[ar, last]                        # (M, 2)
         endpoint = F.huber_loss(end_pred, end_gt, reduction='none',
                                 delta=cfg.huber_delta).sum(dim=-1).mean()
