@@ -140,7 +140,7 @@ class Supervisor:
         child.reader.start()
         self.say(f'started {child.spec.name} (pid {child.popen.pid})')
 
-    def request_stop(self, *_args) -> None:
+    def request_stop(self) -> None:
         self._stop.set()
 
     def run(self) -> int:
