@@ -296,6 +296,27 @@ def load_model(path: str | Path, map_location='cpu',
     return model.eval(), cfg, ckpt
 
 
+def fit_matching_weights(model: CoPAD, state: dict, path: str | Path) -> dict[str, list[str]]:
+    """Warm start across an architecture change (``copad-train --init-matching``): copy every
+    weight of ``state`` whose name and shape ``model`` has; the others keep their fresh
+    initialisation. Non-finite weights raise CheckpointError as in :func:`fit_weights`; a
+    ``state`` that fits nothing raises ConfigMismatchError (it is not a warm start then).
+    Returns the names ``copied``, ``fresh`` (in the model, not copied) and ``dropped`` (in the
+    state, not in the model or of another shape)."""
+    for k, v in state.items():
+        if v.is_floating_point() and not torch.isfinite(v).all():
+            raise CheckpointError(f'{path}: weight {k} holds non-finite values')
+    own = model.state_dict()
+    copied = [k for k, v in state.items() if k in own and own[k].shape == v.shape]
+    if not copied:
+        raise ConfigMismatchError(f'{path}: no weight of it fits this network (name and shape)',
+                                  ['state_dict'])
+    model.load_state_dict({k: state[k] for k in copied}, strict=False)
+    keep = set(copied)
+    return {'copied': copied, 'fresh': [k for k in own if k not in keep],
+            'dropped': [k for k in state if k not in keep]}
+
+
 def fit_weights(model: CoPAD, state: dict, path: str | Path) -> CoPAD:
     """Load ``state`` (a checkpoint's state_dict, read from ``path``) into ``model``: every
     weight finite (CheckpointError) and every name and shape of the network present

@@ -32,7 +32,7 @@ from copad_dataset.errors import LOGGER, RepairReport
 from torch.utils.data import DataLoader, Sampler
 from torch.utils.data.distributed import DistributedSampler
 
-from .checkpoint import fit_weights, load_checkpoint, save_checkpoint
+from .checkpoint import fit_matching_weights, fit_weights, load_checkpoint, save_checkpoint
 from .config import ConfigMismatchError, CoPADConfig
 from .data.batch import collate
 from .evaluate import evaluate_model
@@ -142,6 +142,8 @@ def train(args) -> dict:
     world, rank, device = setup_distributed()
     is_main = rank == 0
     out = Path(args.out)
+    if args.init_matching and not args.init_from:
+        raise SystemExit('copad-train: --init-matching needs --init-from CKPT')
     last = out / 'last.pt'
     resume_ckpt = None
     if args.resume and last.is_file():
@@ -174,7 +176,16 @@ def train(args) -> dict:
                                  seed=args.seed, drop_last=False)
 
     model = CoPAD(cfg).to(device)
-    if init_sd is not None:
+    if init_sd is not None and args.init_matching:
+        parts = fit_matching_weights(model, init_sd, args.init_from)
+        if is_main:
+            fresh = sorted({k.rsplit('.', 1)[0] for k in parts['fresh']})
+            dropped = sorted({k.rsplit('.', 1)[0] for k in parts['dropped']})
+            print(f'initialised from {args.init_from}: {len(parts["copied"])} tensors copied '
+                  f'(config differences: {", ".join(differs) or "none"}); fresh: '
+                  f'{", ".join(fresh) or "none"}; not used: {", ".join(dropped) or "none"}',
+                  file=sys.stderr)
+    elif init_sd is not None:
         try:
             fit_weights(model, init_sd, args.init_from)
         except ConfigMismatchError as exc:
@@ -334,6 +345,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument('--init-from', metavar='CKPT',
                     help='start from these weights (same architecture), new optimizer and '
                          'schedule; ignored when --resume finds RUN/last.pt')
+    ap.add_argument('--init-matching', action='store_true',
+                    help='with --init-from: the architecture may differ; copy every weight whose '
+                         'name and shape fit, the rest starts fresh (both listed on stderr)')
     ap.add_argument('--time-budget-min', type=float, help='stop (with a checkpoint) after M min')
     ap.add_argument('--cache-dir', help='preprocessing cache (default $COPAD_CACHE_DIR or '
                                         '~/.cache/copad_predictor/samples)')

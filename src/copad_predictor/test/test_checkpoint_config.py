@@ -86,3 +86,35 @@ def test_config_stored_as_plain_json_values(tiny):
     assert config_from_dict(json.loads(json.dumps(d))) == cfg
     with pytest.raises(ConfigMismatchError, match='not a mapping'):
         config_from_dict([1, 2], 'x.pt')
+
+
+def test_matching_weights_copy_what_fits_and_list_the_rest(tiny):
+    """The warm start across a head change (``copad-train --init-matching``): every weight of
+    the same name and shape is copied exactly, the new head's others keep their fresh values,
+    and the old head's extra layer is named as not used."""
+    from copad_predictor.checkpoint import CheckpointError, fit_matching_weights
+    src_cfg = tiny().replace(num_mixer_layers=2, num_mode_layers=2, decoder_patch=5)
+    dst_cfg = src_cfg.replace(num_mixer_layers=1, num_mode_layers=1, decoder_patch=10)
+    torch.manual_seed(0)
+    src = CoPAD(src_cfg).state_dict()
+    torch.manual_seed(1)
+    model = CoPAD(dst_cfg)
+    fresh_before = {k: v.clone() for k, v in model.state_dict().items()}
+    parts = fit_matching_weights(model, src, 'src.pt')
+    got = model.state_dict()
+    assert parts['copied'] and all(torch.equal(got[k], src[k]) for k in parts['copied'])
+    assert all(torch.equal(got[k], fresh_before[k]) for k in parts['fresh'])
+    assert set(parts['copied']) | set(parts['fresh']) == set(got)
+    # what the patch size changes starts fresh; the encoder and the first layers are copied
+    assert 'decoder.head.weight' in parts['fresh'] and 'decoder.patch_emb' in parts['fresh']
+    assert 'decoder.mixer.0.channel_mlp.0.weight' in parts['copied']
+    assert any(k.startswith('encoders.0.') for k in parts['copied'])
+    assert 'mode_attention.layers.1.q.weight' in parts['dropped']
+    assert 'decoder.mixer.1.norm1.weight' in parts['dropped']
+    # nothing fits: not a warm start; a non-finite weight: refused as by fit_weights
+    with pytest.raises(ConfigMismatchError, match='no weight'):
+        fit_matching_weights(model, {'x.weight': torch.zeros(2)}, 'other.pt')
+    bad = dict(src)
+    bad['decoder.token_in.weight'] = torch.full_like(src['decoder.token_in.weight'], float('nan'))
+    with pytest.raises(CheckpointError, match='non-finite'):
+        fit_matching_weights(model, bad, 'bad.pt')

@@ -125,6 +125,23 @@ def test_init_from_starts_a_new_schedule_from_the_weights(dataset, tmp_path):
     with pytest.raises(ConfigMismatchError, match='hidden_dim'):
         main(common + ['--out', str(tmp_path / 'third'), '--epochs', '1', '--set',
                        'hidden_dim=24', 'step_dim=24', '--init-from', str(first / 'last.pt')])
+    # --init-matching: a smaller head from the same weights (what fits is copied), lr 0
+    # keeps the copied weights exactly; the run's config is the new head's
+    head = tmp_path / 'head'
+    assert main(common + ['--out', str(head), '--epochs', '1', '--set', 'lr=0',
+                          'decoder_patch=10', '--init-from', str(first / 'last.pt'),
+                          '--init-matching']) == 0
+    ck, hcfg = load_checkpoint(head / 'last.pt')
+    assert hcfg.decoder_patch == 10
+    same = [k for k, v in ck['state_dict'].items()
+            if k in src['state_dict'] and v.shape == src['state_dict'][k].shape]
+    assert any(k.startswith('encoders.0.') for k in same)          # the encoder is copied
+    assert all(torch.equal(src['state_dict'][k].float(), ck['state_dict'][k].float())
+               for k in same)
+    assert ck['state_dict']['decoder.head.weight'].shape != src['state_dict'][
+        'decoder.head.weight'].shape
+    with pytest.raises(SystemExit, match='needs --init-from'):
+        main(common + ['--out', str(tmp_path / 'fourth'), '--epochs', '1', '--init-matching'])
 
 
 def test_eval_outputs(dataset, tmp_path):
