@@ -292,7 +292,7 @@ class StreamingEncoder:
         val = torch.from_numpy(snap.valid[idx, lo:j + 1].copy())
         pos = self._rel(pos_w)
         rec = torch.from_numpy(np.nan_to_num(snap.heading[idx, lo:j + 1]).astype(np.float32))
-        theta = enc.headings(pos, val, rec * val)[:, -1]                        # (M,)
+        theta = enc.headings(pos, val, rec * val, last=1)[:, 0]                 # (M,)
         cur = pos[:, -1]
         prev = pos[:, -2] if j - lo >= 1 else cur
         prev_valid = val[:, -2] if j - lo >= 1 else torch.zeros(m, dtype=torch.bool)

@@ -158,6 +158,23 @@ def test_mixer_token_mixing_equals_the_mlp_over_the_transposed_tokens():
     assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(ga, gb))
 
 
+@pytest.mark.parametrize('mode', ['auto', 'motion', 'theta'])
+def test_step_headings_of_the_last_steps_are_the_tail_of_all(mode):
+    """``last=q`` (the streaming encoder's newest step) gives exactly the last q columns of the
+    whole output, with gaps, agents that stand still and windows shorter than the lookback."""
+    from copad_predictor.model.geometry import step_headings
+    g = torch.Generator().manual_seed(3)
+    for t in (1, 5, 21, 50):
+        pos = torch.cumsum(torch.randn(4, 7, t, 2, generator=g) * 0.8, dim=-2)
+        pos[0, 0] = 2.0                                           # stands still
+        valid = torch.rand(4, 7, t, generator=g) > 0.25
+        theta = torch.rand(4, 7, t, generator=g) * 6.0 - 3.0
+        full = step_headings(pos, valid, theta, 20, 1.0, mode)
+        for q in (1, 3, t):
+            tail = step_headings(pos, valid, theta, 20, 1.0, mode, last=q)
+            assert torch.equal(tail, full[..., t - min(q, t):]), (t, q)
+
+
 def test_pta_matches_literal_equation():
     """Equations 4-5 with a Python loop and the repeated query == the batched module and the
     one-step (streaming) form. Branch rule: MLP where the window [t - k_p, t - 1] holds no

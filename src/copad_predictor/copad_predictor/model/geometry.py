@@ -43,7 +43,7 @@ def knn(dist: torch.Tensor, mask: torch.Tensor, k: int) -> tuple[torch.Tensor, t
 
 
 def step_headings(pos: torch.Tensor, valid: torch.Tensor, theta: torch.Tensor, lookback: int,
-                  min_motion: float, mode: str = 'auto') -> torch.Tensor:
+                  min_motion: float, mode: str = 'auto', last: int | None = None) -> torch.Tensor:
     """Heading of every agent at every step, from that step and its past only (causal).
 
     Direction of motion from the latest earlier observed step at most ``lookback`` steps back
@@ -52,21 +52,28 @@ def step_headings(pos: torch.Tensor, valid: torch.Tensor, theta: torch.Tensor, l
     heading flips of the dataset). Causal, so the heading of step s is the same whichever later
     frame uses it: the per-step encodings that depend on it can be cached (``streaming.py``).
 
-    pos (..., T, 2), valid (..., T) bool, theta (..., T) -> (..., T) [rad].
+    pos (..., T, 2), valid (..., T) bool, theta (..., T) -> (..., T) [rad]; with ``last`` = q
+    only the headings of the last q steps (..., q), each the same as in the whole output (the
+    streaming encoder needs the newest step's only).
     """
     t = pos.shape[-2]
+    start = 0 if last is None else t - min(int(last), t)
     h = min(int(lookback), t - 1)
     if mode == 'theta' or h <= 0:
+        theta = theta[..., start:]
         return theta if mode != 'motion' else torch.zeros_like(theta)
     padp = torch.nn.functional.pad(pos, (0, 0, h, 0))                          # (..., h+T, 2)
     padv = torch.nn.functional.pad(valid, (h, 0))                              # (..., h+T)
-    # lag l = 1..h: position / validity of step s - l, stacked on a new last-but-one dim.
-    past = torch.stack([padp[..., h - lag:h - lag + t, :] for lag in range(1, h + 1)], dim=-2)
-    pval = torch.stack([padv[..., h - lag:h - lag + t] for lag in range(1, h + 1)], dim=-1)
-    d = pos[..., None, :] - past                                               # (..., T, h, 2)
-    ok = valid[..., None] & pval & (d.norm(dim=-1) >= min_motion)              # (..., T, h)
+    # lag l = 1..h: position / validity of step s - l (s = start..T-1), stacked on a new
+    # last-but-one dim.
+    past = torch.stack([padp[..., h - lag + start:h - lag + t, :] for lag in range(1, h + 1)],
+                       dim=-2)
+    pval = torch.stack([padv[..., h - lag + start:h - lag + t] for lag in range(1, h + 1)], dim=-1)
+    d = pos[..., start:, None, :] - past                                       # (..., T', h, 2)
+    ok = valid[..., start:, None] & pval & (d.norm(dim=-1) >= min_motion)     # (..., T', h)
     first = torch.argmax(ok.to(torch.uint8), dim=-1, keepdim=True)            # smallest lag
     dsel = torch.gather(d, -2, first[..., None].expand(*first.shape, 2)).squeeze(-2)
     motion = torch.atan2(dsel[..., 1], dsel[..., 0])
+    theta = theta[..., start:]
     fallback = theta if mode == 'auto' else torch.zeros_like(theta)
     return torch.where(ok.any(dim=-1), motion, fallback)

@@ -126,11 +126,14 @@ class LocalEncoder(nn.Module):
         self.out = nn.Sequential(nn.Linear(d, cfg.hidden_dim), nn.LayerNorm(cfg.hidden_dim))
 
     # ------------------------------------------------------------------------------ headings
-    def headings(self, pos, valid, heading):
-        """Causal per-step headings (B,N,T) (see ``geometry.step_headings``)."""
+    def headings(self, pos, valid, heading, last: int | None = None):
+        """Causal per-step headings (B,N,T), or of the last ``last`` steps only (B,N,last)
+        (see ``geometry.step_headings``)."""
         cfg = self.cfg
+        start = 0 if last is None else valid.shape[-1] - min(int(last), valid.shape[-1])
         return step_headings(pos, valid, heading, cfg.heading_lookback,
-                             cfg.min_motion_for_heading, cfg.frame_heading) * valid
+                             cfg.min_motion_for_heading, cfg.frame_heading,
+                             last) * valid[..., start:]
 
     # ------------------------------------------------------------------------------ edges
     def agent_edges(self, pos_t, valid_t, cos_t, sin_t):
