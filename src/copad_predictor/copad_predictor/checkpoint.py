@@ -296,6 +296,13 @@ def load_model(path: str | Path, map_location='cpu',
     return model.eval(), cfg, ckpt
 
 
+def _refuse_non_finite(state: dict, path: str | Path) -> None:
+    """CheckpointError naming the first weight of ``state`` that holds a NaN or an inf."""
+    for k, v in state.items():
+        if v.is_floating_point() and not torch.isfinite(v).all():
+            raise CheckpointError(f'{path}: weight {k} holds non-finite values')
+
+
 def fit_matching_weights(model: CoPAD, state: dict, path: str | Path) -> dict[str, list[str]]:
     """Warm start across an architecture change (``copad-train --init-matching``): copy every
     weight of ``state`` whose name and shape ``model`` has; the others keep their fresh
@@ -303,9 +310,7 @@ def fit_matching_weights(model: CoPAD, state: dict, path: str | Path) -> dict[st
     ``state`` that fits nothing raises ConfigMismatchError (it is not a warm start then).
     Returns the names ``copied``, ``fresh`` (in the model, not copied) and ``dropped`` (in the
     state, not in the model or of another shape)."""
-    for k, v in state.items():
-        if v.is_floating_point() and not torch.isfinite(v).all():
-            raise CheckpointError(f'{path}: weight {k} holds non-finite values')
+    _refuse_non_finite(state, path)
     own = model.state_dict()
     copied = [k for k, v in state.items() if k in own and own[k].shape == v.shape]
     if not copied:
@@ -321,9 +326,7 @@ def fit_weights(model: CoPAD, state: dict, path: str | Path) -> CoPAD:
     """Load ``state`` (a checkpoint's state_dict, read from ``path``) into ``model``: every
     weight finite (CheckpointError) and every name and shape of the network present
     (ConfigMismatchError naming the modules or the mismatch). Returns ``model``."""
-    for k, v in state.items():
-        if v.is_floating_point() and not torch.isfinite(v).all():
-            raise CheckpointError(f'{path}: weight {k} holds non-finite values')
+    _refuse_non_finite(state, path)
     try:
         result = model.load_state_dict(state, strict=False)
     except RuntimeError as e:        # shape mismatches
