@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.timeout(1200)
 def test_checkpoint_recipe_runs_every_stage_at_toy_size(tmp_path):
     env = dict(os.environ)
-    out = {f'STAGE{i}': str(tmp_path / f'stage{i}') for i in range(1, 8)}
+    out = {f'STAGE{i}': str(tmp_path / f'stage{i}') for i in range(1, 9)}
     env.update(out)
     env.update(DATA=str(tmp_path / 'sim2'), DATA3=str(tmp_path / 'sim3'),
                DATA4=str(tmp_path / 'sim4'), DATA5=str(tmp_path / 'sim5'),
@@ -27,24 +27,32 @@ def test_checkpoint_recipe_runs_every_stage_at_toy_size(tmp_path):
                STAGE6_SCENES_PER_SEED='2', STAGE7_SCENES_PER_SEED='2', PICK_VAL='2',
                WORKERS='1',
                STAGE2_EPOCHS='1', STAGE3_EPOCHS='1', STAGE4_EPOCHS='1', STAGE5_EPOCHS='1',
-               STAGE6_EPOCHS='1', STAGE7_EPOCHS='1', START_STAGE='1')
-    for name in ('RESUME', 'INIT3', 'INIT4', 'INIT5', 'INIT6', 'INIT7'):   # a user's own settings
+               STAGE6_EPOCHS='1', STAGE7_EPOCHS='1', STAGE8_EPOCHS='1', START_STAGE='1')
+    # a user's own settings
+    for name in ('RESUME', 'MATCH', 'INIT3', 'INIT4', 'INIT5', 'INIT6', 'INIT7', 'INIT8'):
         env.pop(name, None)
     repo_ckpt = ROOT / 'src/copad_predictor/copad_predictor/checkpoints/copad_sim.pt'
     before = hashlib.sha256(repo_ckpt.read_bytes()).hexdigest()
     run = subprocess.run(['bash', 'tools/train_checkpoint.sh'], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=1150)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    for i in range(1, 8):                         # every stage trained and kept a best epoch
+    for i in range(1, 9):                         # every stage trained and kept a best epoch
         assert (Path(out[f'STAGE{i}']) / 'best.pt').is_file(), f'stage {i} has no best.pt'
-    from copad_predictor.checkpoint import load_model
+    from copad_predictor.checkpoint import load_checkpoint, load_model
     from copad_predictor.config import CoPADConfig
     model, cfg = load_model(str(tmp_path / 'shipped.pt'))[:2]
     compact = CoPADConfig.load_yaml(ROOT / 'src/copad_predictor/copad_predictor/config/'
                                     'shipped_compact.yaml')
-    assert cfg.hidden_dim == compact.hidden_dim and cfg.num_mixer_layers == compact.num_mixer_layers
+    assert cfg == compact.replace(**{k: getattr(cfg, k) for k in cfg.diff(compact)
+                                     if k in ('lr', 'epochs', 'best_mode_by',
+                                              'endpoint_loss_weight')})
+    # stages 1-7 trained the wider head, stage 8 the shipped config's smaller one
+    _, cfg7 = load_checkpoint(Path(out['STAGE7']) / 'best.pt')
+    assert (cfg7.decoder_patch, cfg7.num_mixer_layers, cfg7.num_mode_layers) == (5, 2, 2)
+    assert (cfg.decoder_patch, cfg.num_mixer_layers, cfg.num_mode_layers) == (
+        compact.decoder_patch, compact.num_mixer_layers, compact.num_mode_layers) != (5, 2, 2)
     assert cfg.best_mode_by == 'endpoint'         # stages 5-7 pick the winner by its endpoint
-    assert cfg.endpoint_loss_weight == 1.0        # stage 7 adds the endpoint term
+    assert cfg.endpoint_loss_weight == 1.0        # stages 7-8 add the endpoint term
     # the recipe's own evaluation: both truths, cooperative and vehicle-only, on seed 21's val
     for name in ('cooperative', 'vehicle_only', 'cooperative_gt', 'vehicle_only_gt'):
         res = json.loads((tmp_path / 'card' / f'{name}.json').read_text())

@@ -26,15 +26,20 @@
 #      the best epoch), the winner mode by its endpoint, plus the endpoint loss term
 #      (endpoint_loss_weight=1.0, MODEL.md), cosine over STAGE7_EPOCHS from lr 1e-4, at most
 #      STAGE7_MIN minutes;
-#   9. export the best epoch of stage 7 (safetensors weights + JSON config) and evaluate it
+#   9. stage 8: the smaller head of the shipped config (decoder_patch 10, 1 mixer and 1 mode-
+#      attention layer; stages 1-7 train the wider head HEAD7), a warm restart from stage 7's
+#      best epoch with every weight that fits copied (--init-matching), on stage 7's scenes,
+#      the same loss, cosine over STAGE8_EPOCHS from lr 2e-4, at most STAGE8_MIN minutes;
+#  10. export the best epoch of stage 8 (safetensors weights + JSON config) and evaluate it
 #      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths, on seed 21's val split).
 # START_STAGE=3 INIT3=CKPT runs stages 3 and 4 (and the export) only, from the weights CKPT (the
 # shipped stage-3 run started from the exported fp16 stage-2 checkpoint that way); START_STAGE=4
 # runs stages 4 to 6 from INIT4 (default stage 3's best.pt); START_STAGE=5 runs stages 5 and 6
 # from INIT5 (default stage 4's best.pt); START_STAGE=6 runs stages 6 and 7 from INIT6 (default
 # stage 5's best.pt; the stage-6 run started from the exported stage-5 checkpoint); START_STAGE=7
-# runs stage 7 alone from INIT7 (default stage 6's best.pt; the shipped stage-7 run started from
-# the exported stage-6 checkpoint).
+# runs stages 7 and 8 from INIT7 (default stage 6's best.pt; the stage-7 run started from the
+# exported stage-6 checkpoint); START_STAGE=8 runs stage 8 alone from INIT8 (default stage 7's
+# best.pt; the shipped stage-8 run started from the exported stage-7 checkpoint).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
@@ -69,13 +74,19 @@ STAGE7=${STAGE7:-build/train_stage7}
 STAGE7_SCENES_PER_SEED=${STAGE7_SCENES_PER_SEED:-3000}
 STAGE7_EPOCHS=${STAGE7_EPOCHS:-2}
 STAGE7_MIN=${STAGE7_MIN:-75}
+STAGE8=${STAGE8:-build/train_stage8}
+STAGE8_EPOCHS=${STAGE8_EPOCHS:-2}
+STAGE8_MIN=${STAGE8_MIN:-80}
 START_STAGE=${START_STAGE:-1}
 INIT3=${INIT3:-$STAGE2/best.pt}
 INIT4=${INIT4:-$STAGE3/best.pt}
 INIT5=${INIT5:-$STAGE4/best.pt}
 INIT6=${INIT6:-$STAGE5/best.pt}
 INIT7=${INIT7:-$STAGE6/best.pt}
+INIT8=${INIT8:-$STAGE7/best.pt}
 CONFIG=src/copad_predictor/copad_predictor/config/shipped_compact.yaml
+# The head of stages 1-7 (the shipped config's since stage 8 is smaller, MODEL.md "Speed").
+HEAD7=(decoder_patch=5 num_mixer_layers=2 num_mode_layers=2)
 # Where the preprocessing caches go, where the exported checkpoint is written and where its
 # evaluation goes (a smoke run of the recipe points all three elsewhere).
 CACHE=${CACHE:-build}
@@ -102,50 +113,59 @@ scenes() {
 # warm_restart DATA OUT INIT LR SEED EPOCHS MINUTES CACHE [KEY=VALUE ...]: copad-train from the
 # weights INIT (fresh AdamW), cosine over EPOCHS from LR, at most MINUTES, the cache prepared by
 # 2 processes first, further config overrides after CACHE; the best epoch on the first 100 val
-# scenes of DATA is OUT/best.pt.
+# scenes of DATA is OUT/best.pt. MATCH=1 warm_restart ...: INIT may have another head
+# (--init-matching).
 warm_restart() {
   .venv/bin/copad-train --data "$1" --out "$2" --config "$CONFIG" --set lr="$4" "${@:9}" \
-    --init-from "$3" --seed "$5" --threads 2 --epochs "$6" \
+    --init-from "$3" ${MATCH:+--init-matching} --seed "$5" --threads 2 --epochs "$6" \
     --time-budget-min "$7" --max-val-scenes 100 --cache-dir "$8" \
     --prepare-workers 2 ${RESUME:+--resume}
 }
 if [ "$START_STAGE" -le 2 ]; then
 scenes "$DATA" "$SCENES_PER_SEED" "$VAL_SCENES" 21 22 23
 # Stage 1: seed 21's train scenes are the first SCENES_PER_SEED ids.
-.venv/bin/copad-train --data "$DATA" --out "$STAGE1" --config "$CONFIG" \
+.venv/bin/copad-train --data "$DATA" --out "$STAGE1" --config "$CONFIG" --set "${HEAD7[@]}" \
   --seed 7 --threads 2 --epochs 5 --stop-after-epoch 4 --time-budget-min "$STAGE1_MIN" \
   --max-train-scenes "$SCENES_PER_SEED" --max-val-scenes 100 --cache-dir "$CACHE/cache_stream" \
   ${RESUME:+--resume}
 # Stage 2: every train scene, warm restart from stage 1.
 warm_restart "$DATA" "$STAGE2" "$STAGE1/best.pt" 2e-4 8 "$STAGE2_EPOCHS" "$STAGE2_MIN" \
-  "$CACHE/cache_stream"
+  "$CACHE/cache_stream" "${HEAD7[@]}"
 fi
 # Stage 3: new scenes (seeds 24-26), warm restart from stage 2 (stages 4 and 5 reuse them).
 [ "$START_STAGE" -le 5 ] && scenes "$DATA3" "$STAGE3_SCENES_PER_SEED" "$PICK_VAL" 24 25 26
 if [ "$START_STAGE" -le 3 ]; then
-warm_restart "$DATA3" "$STAGE3" "$INIT3" 2e-4 9 "$STAGE3_EPOCHS" "$STAGE3_MIN" "$CACHE/cache_stage3"
+warm_restart "$DATA3" "$STAGE3" "$INIT3" 2e-4 9 "$STAGE3_EPOCHS" "$STAGE3_MIN" "$CACHE/cache_stage3" \
+  "${HEAD7[@]}"
 fi
 # Stage 4: the same scenes, warm restart from stage 3 at half its starting lr.
 if [ "$START_STAGE" -le 4 ]; then
-warm_restart "$DATA3" "$STAGE4" "$INIT4" 1e-4 10 "$STAGE4_EPOCHS" "$STAGE4_MIN" "$CACHE/cache_stage3"
+warm_restart "$DATA3" "$STAGE4" "$INIT4" 1e-4 10 "$STAGE4_EPOCHS" "$STAGE4_MIN" "$CACHE/cache_stage3" \
+  "${HEAD7[@]}"
 fi
 # Stage 5: the same scenes, the loss's winner mode picked by its endpoint.
 if [ "$START_STAGE" -le 5 ]; then
 warm_restart "$DATA3" "$STAGE5" "$INIT5" 1e-4 11 "$STAGE5_EPOCHS" "$STAGE5_MIN" "$CACHE/cache_stage3" \
-  best_mode_by=endpoint
+  "${HEAD7[@]}" best_mode_by=endpoint
 fi
 # Stage 6: new scenes (seeds 27-29), warm restart from stage 5, winner mode by its endpoint.
 if [ "$START_STAGE" -le 6 ]; then
 scenes "$DATA4" "$STAGE6_SCENES_PER_SEED" "$PICK_VAL" 27 28 29
 warm_restart "$DATA4" "$STAGE6" "$INIT6" 1e-4 12 "$STAGE6_EPOCHS" "$STAGE6_MIN" "$CACHE/cache_stage6" \
-  best_mode_by=endpoint
+  "${HEAD7[@]}" best_mode_by=endpoint
 fi
 # Stage 7: new scenes (seeds 30-32), warm restart from stage 6, winner mode by its endpoint,
 # and the endpoint term of the loss.
 scenes "$DATA5" "$STAGE7_SCENES_PER_SEED" "$PICK_VAL" 30 31 32
+if [ "$START_STAGE" -le 7 ]; then
 warm_restart "$DATA5" "$STAGE7" "$INIT7" 1e-4 13 "$STAGE7_EPOCHS" "$STAGE7_MIN" "$CACHE/cache_stage7" \
-  best_mode_by=endpoint endpoint_loss_weight=1.0
-.venv/bin/python tools/export_checkpoint.py "$STAGE7/best.pt" "$SHIPPED"
+  "${HEAD7[@]}" best_mode_by=endpoint endpoint_loss_weight=1.0
+fi
+# Stage 8: the shipped config's smaller head, from stage 7's weights (what fits is copied), on
+# stage 7's scenes with stage 7's loss; a higher lr for the head's fresh parts.
+MATCH=1 warm_restart "$DATA5" "$STAGE8" "$INIT8" 2e-4 14 "$STAGE8_EPOCHS" "$STAGE8_MIN" \
+  "$CACHE/cache_stage7" best_mode_by=endpoint endpoint_loss_weight=1.0
+.venv/bin/python tools/export_checkpoint.py "$STAGE8/best.pt" "$SHIPPED"
 # Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
 # as the val split made together with the train scenes (other targets, other constant-velocity
 # errors); the model card says which split each figure is from.
