@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.timeout(1200)
 def test_checkpoint_recipe_runs_every_stage_at_toy_size(tmp_path):
     env = dict(os.environ)
-    out = {f'STAGE{i}': str(tmp_path / f'stage{i}') for i in range(1, 9)}
+    out = {f'STAGE{i}': str(tmp_path / f'stage{i}') for i in (*range(1, 9), '8B')}
     env.update(out)
     env.update(DATA=str(tmp_path / 'sim2'), DATA3=str(tmp_path / 'sim3'),
                DATA4=str(tmp_path / 'sim4'), DATA5=str(tmp_path / 'sim5'),
@@ -36,7 +36,7 @@ def test_checkpoint_recipe_runs_every_stage_at_toy_size(tmp_path):
     run = subprocess.run(['bash', 'tools/train_checkpoint.sh'], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=1150)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    for i in range(1, 9):                         # every stage trained and kept a best epoch
+    for i in (*range(1, 9), '8B'):                # every stage trained and kept a best epoch
         assert (Path(out[f'STAGE{i}']) / 'best.pt').is_file(), f'stage {i} has no best.pt'
     from copad_predictor.checkpoint import load_checkpoint, load_model
     from copad_predictor.config import CoPADConfig

@@ -30,7 +30,10 @@
 #      attention layer; stages 1-7 train the wider head HEAD7), a warm restart from stage 7's
 #      best epoch with every weight that fits copied (--init-matching), on stage 7's scenes,
 #      the same loss, cosine over STAGE8_EPOCHS from lr 2e-4, at most STAGE8_MIN minutes;
-#  10. export the best epoch of stage 8 (safetensors weights + JSON config) and evaluate it
+#  10. stage 8b: one more epoch of stage 8 (a warm restart from its best epoch, same scenes and
+#      loss, lr 5e-5; the fresh head parts had 2 epochs where the rest had 17), at most
+#      STAGE8B_MIN minutes;
+#  11. export the best epoch of stage 8b (safetensors weights + JSON config) and evaluate it
 #      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths, on seed 21's val split).
 # START_STAGE=3 INIT3=CKPT runs stages 3 and 4 (and the export) only, from the weights CKPT (the
 # shipped stage-3 run started from the exported fp16 stage-2 checkpoint that way); START_STAGE=4
@@ -38,8 +41,8 @@
 # from INIT5 (default stage 4's best.pt); START_STAGE=6 runs stages 6 and 7 from INIT6 (default
 # stage 5's best.pt; the stage-6 run started from the exported stage-5 checkpoint); START_STAGE=7
 # runs stages 7 and 8 from INIT7 (default stage 6's best.pt; the stage-7 run started from the
-# exported stage-6 checkpoint); START_STAGE=8 runs stage 8 alone from INIT8 (default stage 7's
-# best.pt; the shipped stage-8 run started from the exported stage-7 checkpoint).
+# exported stage-6 checkpoint); START_STAGE=8 runs stages 8 and 8b from INIT8 (default stage 7's
+# best.pt; the stage-8 run started from the exported stage-7 checkpoint).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
@@ -77,6 +80,8 @@ STAGE7_MIN=${STAGE7_MIN:-75}
 STAGE8=${STAGE8:-build/train_stage8}
 STAGE8_EPOCHS=${STAGE8_EPOCHS:-2}
 STAGE8_MIN=${STAGE8_MIN:-80}
+STAGE8B=${STAGE8B:-build/train_stage8b}
+STAGE8B_MIN=${STAGE8B_MIN:-45}
 START_STAGE=${START_STAGE:-1}
 INIT3=${INIT3:-$STAGE2/best.pt}
 INIT4=${INIT4:-$STAGE3/best.pt}
@@ -165,7 +170,10 @@ fi
 # stage 7's scenes with stage 7's loss; a higher lr for the head's fresh parts.
 MATCH=1 warm_restart "$DATA5" "$STAGE8" "$INIT8" 2e-4 14 "$STAGE8_EPOCHS" "$STAGE8_MIN" \
   "$CACHE/cache_stage7" best_mode_by=endpoint endpoint_loss_weight=1.0
-.venv/bin/python tools/export_checkpoint.py "$STAGE8/best.pt" "$SHIPPED"
+# Stage 8b: one more epoch of stage 8 at a quarter of its starting lr.
+warm_restart "$DATA5" "$STAGE8B" "$STAGE8/best.pt" 5e-5 15 1 "$STAGE8B_MIN" "$CACHE/cache_stage7" \
+  best_mode_by=endpoint endpoint_loss_weight=1.0
+.venv/bin/python tools/export_checkpoint.py "$STAGE8B/best.pt" "$SHIPPED"
 # Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
 # as the val split made together with the train scenes (other targets, other constant-velocity
 # errors); the model card says which split each figure is from.

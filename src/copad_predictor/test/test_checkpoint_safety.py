@@ -87,14 +87,17 @@ def test_non_regular_and_oversized_files_refused(tmp_path, monkeypatch):
         load_model(junk)
 
 
-def test_shipped_checkpoint_is_safetensors_and_loads():
-    assert file_format(SHIPPED_CHECKPOINT) == 'safetensors'
-    model, cfg, meta = load_model(SHIPPED_CHECKPOINT)
+@pytest.mark.parametrize('name', ['copad_sim.pt', 'copad_sim_stage7.pt'])
+def test_shipped_checkpoints_are_safetensors_and_load(name):
+    path = Path(SHIPPED_CHECKPOINT).parent / name      # the default and the wider-head stage 7
+    assert file_format(path) == 'safetensors'
+    model, cfg, meta = load_model(path)
     assert meta['file_format'] == 'safetensors' and meta['metrics']
     assert sum(p.numel() for p in model.parameters()) > 0
+    assert cfg.num_mixer_layers == (2 if name == 'copad_sim_stage7.pt' else 1)
     # No pickle anywhere: torch's own loader does not even recognise it.
     with pytest.raises(Exception):
-        torch.load(SHIPPED_CHECKPOINT, weights_only=True)
+        torch.load(path, weights_only=True)
 
 
 def test_training_checkpoint_with_optimizer_loads_weights_only(tiny, tmp_path):
