@@ -58,9 +58,9 @@ def step_headings(pos: torch.Tensor, valid: torch.Tensor, theta: torch.Tensor, l
     """
     t = pos.shape[-2]
     start = 0 if last is None else t - min(int(last), t)
+    theta = theta[..., start:]                                                 # (..., T')
     h = min(int(lookback), t - 1)
     if mode == 'theta' or h <= 0:
-        theta = theta[..., start:]
         return theta if mode != 'motion' else torch.zeros_like(theta)
     padp = torch.nn.functional.pad(pos, (0, 0, h, 0))                          # (..., h+T, 2)
     padv = torch.nn.functional.pad(valid, (h, 0))                              # (..., h+T)
@@ -74,6 +74,5 @@ def step_headings(pos: torch.Tensor, valid: torch.Tensor, theta: torch.Tensor, l
     first = torch.argmax(ok.to(torch.uint8), dim=-1, keepdim=True)            # smallest lag
     dsel = torch.gather(d, -2, first[..., None].expand(*first.shape, 2)).squeeze(-2)
     motion = torch.atan2(dsel[..., 1], dsel[..., 0])
-    theta = theta[..., start:]
     fallback = theta if mode == 'auto' else torch.zeros_like(theta)
     return torch.where(ok.any(dim=-1), motion, fallback)

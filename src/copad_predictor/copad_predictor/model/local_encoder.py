@@ -130,10 +130,9 @@ class LocalEncoder(nn.Module):
         """Causal per-step headings (B,N,T), or of the last ``last`` steps only (B,N,last)
         (see ``geometry.step_headings``)."""
         cfg = self.cfg
-        start = 0 if last is None else valid.shape[-1] - min(int(last), valid.shape[-1])
-        return step_headings(pos, valid, heading, cfg.heading_lookback,
-                             cfg.min_motion_for_heading, cfg.frame_heading,
-                             last) * valid[..., start:]
+        theta = step_headings(pos, valid, heading, cfg.heading_lookback,
+                              cfg.min_motion_for_heading, cfg.frame_heading, last)
+        return theta * valid[..., valid.shape[-1] - theta.shape[-1]:]
 
     # ------------------------------------------------------------------------------ edges
     def agent_edges(self, pos_t, valid_t, cos_t, sin_t):
