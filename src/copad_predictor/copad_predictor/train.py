@@ -11,6 +11,9 @@ minFDE on the TARGET_AGENT), one row of ``RUN/metrics.csv``; ``RUN/config.yaml``
 ``--time-budget-min`` (the rest of that epoch is trained with the same sample order).
 ``--init-from CKPT`` starts a new run (fresh optimizer and cosine schedule) from the weights of
 another run's checkpoint of the same architecture (fine-tuning, a warm restart on more data).
+``--freeze encoders global_interaction`` keeps those parts of the network as they are (no
+gradient, dropout off, not in the optimizer): training only the head after a change of the head
+costs the head's backward pass alone.
 
 Distributed: run under ``torchrun --nproc_per_node P -m copad_predictor.train ...``; gloo on
 CPU, NCCL on CUDA, a DistributedSampler per rank, validation sums all-reduced, only rank 0 writes.
@@ -195,7 +198,13 @@ def train(args) -> dict:
         if is_main:
             print(f'initialised from {args.init_from} (config differences: '
                   f'{", ".join(differs) or "none"})', file=sys.stderr)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    frozen = freeze_parts(model, args.freeze)
+    if resume_ckpt is not None and list(resume_ckpt.get('frozen', [])) != frozen:
+        raise SystemExit(f'copad-train --resume: {last} was trained with --freeze '
+                         f'{" ".join(resume_ckpt.get("frozen", [])) or "(nothing)"}; this run '
+                         f'asks for {" ".join(frozen) or "(nothing)"}')
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
+                            weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, cfg.epochs))
     start_epoch, skip_batches, best = 0, 0, math.inf
     if resume_ckpt is not None:
@@ -233,6 +242,8 @@ def train(args) -> dict:
         loader = DataLoader(train_ds, batch_size=cfg.batch_size, sampler=SkipSampler(sampler, skip),
                             collate_fn=collate, num_workers=cfg.num_workers)
         model.train()
+        for name in frozen:                  # no dropout in the parts that do not learn
+            getattr(model, name).eval()
         t_epoch = time.monotonic()
         sums = torch.zeros(5, dtype=torch.float64)           # loss, reg, cls, anchor, batches
         scenes = 0
@@ -279,7 +290,7 @@ def train(args) -> dict:
             if is_main:
                 save_checkpoint(last, model, cfg, metrics=row, optimizer=opt.state_dict(),
                                 scheduler=sched.state_dict(), epoch=epoch, step_in_epoch=step,
-                                best_val_minFDE=best, seed=args.seed)
+                                best_val_minFDE=best, seed=args.seed, frozen=frozen)
                 _append_csv(out / 'metrics.csv', row)
                 print(f'time budget reached: stopped in epoch {epoch + 1} after {step} steps; '
                       f'--resume continues', file=sys.stderr)
@@ -304,7 +315,7 @@ def train(args) -> dict:
             best = min(best, score)
             save_checkpoint(last, model, cfg, metrics=row, optimizer=opt.state_dict(),
                             scheduler=sched.state_dict(), epoch=epoch + 1, step_in_epoch=0,
-                            best_val_minFDE=best, seed=args.seed)
+                            best_val_minFDE=best, seed=args.seed, frozen=frozen)
             if improved:
                 save_checkpoint(out / 'best.pt', model, cfg, metrics=row, epoch=epoch + 1)
             _append_csv(out / 'metrics.csv', row)
@@ -315,6 +326,21 @@ def train(args) -> dict:
     if is_main:
         report_repairs([train_ds, val_ds], args.verbose)
     return {'history': history, 'config': cfg, 'stopped': stopped, 'out': str(out)}
+
+
+def freeze_parts(model: CoPAD, names: list[str]) -> list[str]:
+    """Take the named top-level parts of ``model`` out of training (``requires_grad`` off);
+    returns the names, sorted, for the checkpoint. Unknown or absent parts are refused."""
+    parts = {n for n, child in model.named_children() if child is not None}
+    unknown = sorted(set(names) - parts)
+    if unknown:
+        raise SystemExit(f'copad-train --freeze: no part named {", ".join(unknown)} in this '
+                         f'model (its parts: {", ".join(sorted(parts))})')
+    for name in names:
+        getattr(model, name).requires_grad_(False)
+    if not any(p.requires_grad for p in model.parameters()):
+        raise SystemExit('copad-train --freeze: nothing left to train')
+    return sorted(set(names))
 
 
 def _append_csv(path: Path, row: dict) -> None:
@@ -348,6 +374,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument('--init-matching', action='store_true',
                     help='with --init-from: the architecture may differ; copy every weight whose '
                          'name and shape fit, the rest starts fresh (both listed on stderr)')
+    ap.add_argument('--freeze', nargs='+', default=[], metavar='PART',
+                    help='top-level parts of the network kept as they are, e.g. --freeze '
+                         'encoders global_interaction (train the head only)')
     ap.add_argument('--time-budget-min', type=float, help='stop (with a checkpoint) after M min')
     ap.add_argument('--cache-dir', help='preprocessing cache (default $COPAD_CACHE_DIR or '
                                         '~/.cache/copad_predictor/samples)')

@@ -142,6 +142,27 @@ def test_init_from_starts_a_new_schedule_from_the_weights(dataset, tmp_path):
         'decoder.head.weight'].shape
     with pytest.raises(SystemExit, match='needs --init-from'):
         main(common + ['--out', str(tmp_path / 'fourth'), '--epochs', '1', '--init-matching'])
+    # --freeze: the frozen parts keep the source's weights exactly at lr > 0, the head moves;
+    # --resume must ask for the same parts, and a part that does not exist is refused
+    head_only = tmp_path / 'head_only'
+    assert main(common + ['--out', str(head_only), '--epochs', '2', '--stop-after-epoch', '1',
+                          '--set', 'lr=1e-3', '--init-from', str(first / 'last.pt'),
+                          '--freeze', 'encoders', 'global_interaction']) == 0
+    ck, _ = load_checkpoint(head_only / 'last.pt')
+    assert ck['frozen'] == ['encoders', 'global_interaction']
+    sd, sd0 = ck['state_dict'], src['state_dict']
+    kept = [k for k in sd if k.startswith(('encoders.', 'global_interaction.'))]
+    assert kept and all(torch.equal(sd[k].float(), sd0[k].float()) for k in kept)
+    assert any(not torch.equal(sd[k].float(), sd0[k].float()) for k in sd
+               if k.startswith('decoder.'))
+    with pytest.raises(SystemExit, match='was trained with --freeze encoders global_interaction'):
+        main(common + ['--out', str(head_only), '--epochs', '2', '--set', 'lr=1e-3', '--resume'])
+    assert main(common + ['--out', str(head_only), '--epochs', '2', '--set', 'lr=1e-3',
+                          '--resume', '--freeze',
+                          'global_interaction', 'encoders']) == 0
+    assert [r['epoch'] for r in _rows(head_only / 'metrics.csv')] == ['1', '2']
+    with pytest.raises(SystemExit, match='no part named decoders'):
+        main(common + ['--out', str(tmp_path / 'fifth'), '--epochs', '1', '--freeze', 'decoders'])
 
 
 def test_eval_outputs(dataset, tmp_path):
