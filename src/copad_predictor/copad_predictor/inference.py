@@ -122,6 +122,7 @@ class Forecaster:
             s = self.stream.stats
             out.update({'encoded_steps': s.encoded_steps, 'cache_agents': self.stream.cached_agents,
                         'cache_rebuilds': s.rebuilds, 'cache_resets': s.resets,
+                        'frame_rebases': s.rebases,
                         'last_rebuild_reason': s.last_rebuild_reason})
         return out
 

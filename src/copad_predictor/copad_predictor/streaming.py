@@ -24,6 +24,14 @@ that refills the cache, counted with its reason. A new map rebuilds too (the ste
 the old lanes). Traffic lights need no invalidation: each step is encoded with the light states
 of its own time, which is what the full forward does with per-step light states.
 
+The stream frame (the float32 origin that positions are taken relative to) moves to the agents
+when they are more than ``REBASE_DISTANCE_M`` away from it (a vehicle that drives on, a bag
+that jumps to another scene). That needs no rebuild: every cached encoding is a function of
+positions relative to its own step's pose, so the origin only enters through float32 rounding
+(< 3e-5 m per coordinate within 500 m), the same rounding by which any two full forwards with
+different scene origins differ. A rebuild there used to cost a full encoder pass (~180 ms at
+64 agents) once per half kilometre driven.
+
 Only single-view models (fusion 'none' / 'kf', what the node receives) stream; 'ia' / 'ic'
 checkpoints use the full forward (``Forecaster`` falls back and says so).
 """
@@ -66,6 +74,7 @@ class StreamStats:
     encoded_steps_total: int = 0
     rebuilds: int = 0
     resets: int = 0
+    rebases: int = 0                  # moves of the stream frame (no rebuild, see above)
     last_rebuild_reason: str = ''
     reasons: dict = field(default_factory=dict)
 
@@ -86,6 +95,8 @@ class StreamingEncoder:
     #: do (cost ~ one frame's update per column), instead of the dense pass over all T columns
     #: (~ a full forward): after a reset or a scene jump the buffer holds one step per agent.
     REBUILD_BY_COLUMNS_MAX = 8
+    #: [m] the stream frame follows the agents beyond this distance (float32 rounding bound).
+    REBASE_DISTANCE_M = 500.0
 
     def __init__(self, model, cfg: CoPADConfig, max_agents: int = 512):
         if cfg.num_views != 1:
@@ -189,12 +200,12 @@ class StreamingEncoder:
                 delta = None
         now = snap.valid[:, -1] if n else np.zeros(0, bool)
         centre = snap.position[now, -1].mean(axis=0) if now.any() else None
-        if self._origin is None or (centre is not None
-                                    and np.linalg.norm(centre - self._origin) > 1000.0):
-            # The float32 stream frame stays near the agents (1 km: < 1e-4 m rounding).
+        if self._origin is None or (centre is not None and np.linalg.norm(
+                centre - self._origin) > self.REBASE_DISTANCE_M):
+            # The float32 stream frame stays near the agents; the cache stays valid (above).
+            if self._origin is not None:
+                self.stats.rebases += 1
             self._origin = centre if centre is not None else np.zeros(2)
-            if delta is not None:
-                self._needs_rebuild = 're-based stream frame'
         k_new = (self._k + delta) if delta is not None else self.T - 1
         self._lights[k_new] = dict(lights or {})
         for old in [k for k in self._lights if k <= k_new - self.R]:

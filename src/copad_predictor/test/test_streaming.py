@@ -274,6 +274,53 @@ def test_scene_jump_forward_rebuilds(tiny_model):
     assert live.forecaster.stream.stats.rebuilds >= 2
 
 
+def test_stream_frame_follows_the_agents_without_a_rebuild(tiny_model):
+    """Agents that drive on move the float32 stream frame (here every 3 m instead of 500 m, so
+    that it moves many times); the cache stays valid: no rebuild after the first frame, and the
+    outputs still equal the full forward."""
+    model, cfg = tiny_model
+    f = Forecaster.from_model(model, cfg, streaming=True)
+    f.stream.REBASE_DISTANCE_M = 3.0
+    live, checked, errs = run_stream(model, cfg, Stream(15, agents=8, steps=60), small_map(),
+                                     live=LivePredictor(f), check_every=3)
+    assert checked >= 15
+    _assert_close(errs)
+    s = f.stream.stats
+    assert s.rebuilds == 1 and s.rebases >= 3, (s.rebuilds, s.rebases)
+    assert f.stats()['frame_rebases'] == s.rebases
+
+
+class JumpingStream:
+    """A bag that switches to another scene 5 km away at step ``at`` with continuous stamps:
+    new ids there; the old agents stay in the history buffer until their steps leave it."""
+
+    def __init__(self, a: Stream, b: Stream, at: int, offset=(5000.0, 3000.0)):
+        self.a, self.b, self.at, self.offset = a, b, at, np.asarray(offset)
+        self.steps = min(a.steps, b.steps)
+        self.lights = a.lights[:at] + b.lights[at:]
+
+    def frame(self, k: int) -> TrackArrays:
+        if k < self.at:
+            return self.a.frame(k)
+        f = self.b.frame(k)
+        f.id[:] += 1000
+        f.position[:, :2] += self.offset
+        return f
+
+
+def test_scene_jump_in_place_keeps_the_cache(tiny_model):
+    """Continuous stamps, the agents 5 km away from one frame to the next (a bag of scenes):
+    the stream frame moves, nothing is rebuilt, the new scene equals the full forward over the
+    same history (whose old agents are too far away to be anyone's neighbours)."""
+    model, cfg = tiny_model
+    stream = JumpingStream(Stream(16, agents=6, steps=45), Stream(17, agents=7, steps=45), 25)
+    live, checked, errs = run_stream(model, cfg, stream, small_map(), check_every=2)
+    assert checked >= 20
+    _assert_close(errs)
+    s = live.forecaster.stream.stats
+    assert s.rebuilds == 1 and s.rebases == 1 and s.resets == 0, (s.rebuilds, s.rebases)
+
+
 def test_skipped_predictions_catch_up(tiny_model):
     """The node's worker may skip frames: the next prediction encodes the missed steps. (The
     lights of a skipped frame are taken as those of the next predicted frame, which is all the
