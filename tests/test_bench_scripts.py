@@ -54,7 +54,8 @@ def test_node_rows_show_both_views_and_the_markers_ab():
     res = {'model': 'copad:x.pt', 'load_average_before': (1.0, 1.0, 1.0),
            'load_average_after': (2.0, 1.0, 1.0), 'cpu_count': 2, 'replay_bag_seconds': 20.0,
            'latency_1x': {'64': {**_replay(200, [40.0] * 150, 50), 'cache': {
-               'rebuilds': 3, 'resets': 0, 'last_rebuild_reason': '100 new steps at once'}}},
+               'rebuilds': 3, 'resets': 0, 'rebases': 2,
+               'last_rebuild_reason': '100 new steps at once'}}},
            'rates': {'3': _replay(200, [60.0] * 80, 120)}, 'max_rate_no_skips': None,
            'markers': {'repeats': 3, 'arms': {
                'markers': {'p50_ms_median': 41.0, 'p99_ms_median': 80.0,
@@ -68,8 +69,8 @@ def test_node_rows_show_both_views_and_the_markers_ab():
     assert table['64 agents 1x: latency p50 / p99 over predicted frames'][1] == '40.0 / 40.0 ms'
     assert any('interleaved A/B, 3 repeats' in r[2] for r in table.values())
     assert 'target 0 skipped: FAIL' in table['64 agents 1x: skipped / predictions / frames'][2]
-    cache = table['64 agents 1x: streaming cache rebuilds / resets']
-    assert cache[1] == '3 / 0' and '100 new steps at once' in cache[2]
+    cache = table['64 agents 1x: streaming cache rebuilds / resets / frame rebases']
+    assert cache[1] == '3 / 0 / 2' and '100 new steps at once' in cache[2]
     assert '3x' in ''.join(table) and bn.markdown('t', bn.rows(res)).startswith('## t')
 
 

@@ -479,7 +479,7 @@ class NodeBench:
                 'fused_frames': _int(fv, 'fused_frames'), 'model_failures':
                 _int(pv, 'model_failures'), 'dropped_messages': _int(fv, 'dropped_messages')
                 + _int(pv, 'dropped_messages'), 'cache_rebuilds': _int(pv, 'cache_rebuilds'),
-                'cache_resets': _int(pv, 'cache_resets'),
+                'cache_resets': _int(pv, 'cache_resets'), 'frame_rebases': _int(pv, 'frame_rebases'),
                 **{k: _float(pv, k) for k in INNODE_KEYS}}
 
     def _player(self, name: str, bag: Path, rate: float, *, loop=False, duration=None):
@@ -576,8 +576,10 @@ class NodeBench:
         # the last 100 predicted frames of this replay (the node's rolling window)
         res['in_node'] = {k: after[k] for k in INNODE_KEYS}
         # the streaming cache: a rebuild is one full encoder pass (a p99 frame, typically at a
-        # scene change of the bag), a reset forgets the stream (stamps went backwards)
+        # scene change of the bag), a reset forgets the stream (stamps went backwards), a rebase
+        # moves the float32 stream frame to the agents and keeps the cache
         res['cache'] = {'rebuilds': d['cache_rebuilds'], 'resets': d['cache_resets'],
+                        'rebases': d['frame_rebases'],
                         'last_rebuild_reason': str(self.probe.diag_values(PRED_STATUS).get(
                             'last_rebuild_reason', ''))}
         return res
@@ -881,8 +883,9 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
                         f'{_f(t["work_p99_ms"])} / {_f(t["model_p99_ms"])} ms'))
         if 'cache' in r:
             c = r['cache']
-            out.append((f'{n} agents 1x: streaming cache rebuilds / resets', f'{c["rebuilds"]} / '
-                        f'{c["resets"]}', f'last rebuild: {c["last_rebuild_reason"] or "-"}'))
+            out.append((f'{n} agents 1x: streaming cache rebuilds / resets / frame rebases',
+                        f'{c["rebuilds"]} / {c["resets"]} / {c.get("rebases", 0)}',
+                        f'last rebuild: {c["last_rebuild_reason"] or "-"}'))
         cpu = r['cpu_share']
         out.append((f'{n} agents 1x: CPU share fusion / predictor',
                     f'{_f(100 * cpu["fusion"], ".0f")} % / {_f(100 * cpu["predictor"], ".0f")} %',
