@@ -33,7 +33,10 @@
 #  10. stage 8b: one more epoch of stage 8 (a warm restart from its best epoch, same scenes and
 #      loss, lr 5e-5; the fresh head parts had 2 epochs where the rest had 17), at most
 #      STAGE8B_MIN minutes;
-#  11. export the best epoch of stage 8b (safetensors weights + JSON config) and evaluate it
+#  11. stage 8c: the head alone (--freeze encoders global_interaction: the encoder and the scene
+#      interaction keep stage 8b's weights) from stage 8b's best epoch, same scenes and loss,
+#      cosine over STAGE8C_EPOCHS from lr 3e-4, at most STAGE8C_MIN minutes;
+#  12. export the best epoch of stage 8c (safetensors weights + JSON config) and evaluate it
 #      (tools/eval_shipped.sh: cooperative vs vehicle-only, both truths, on seed 21's val split).
 # START_STAGE=3 INIT3=CKPT runs stages 3 and 4 (and the export) only, from the weights CKPT (the
 # shipped stage-3 run started from the exported fp16 stage-2 checkpoint that way); START_STAGE=4
@@ -41,8 +44,8 @@
 # from INIT5 (default stage 4's best.pt); START_STAGE=6 runs stages 6 and 7 from INIT6 (default
 # stage 5's best.pt; the stage-6 run started from the exported stage-5 checkpoint); START_STAGE=7
 # runs stages 7 and 8 from INIT7 (default stage 6's best.pt; the stage-7 run started from the
-# exported stage-6 checkpoint); START_STAGE=8 runs stages 8 and 8b from INIT8 (default stage 7's
-# best.pt; the stage-8 run started from the exported stage-7 checkpoint).
+# exported stage-6 checkpoint); START_STAGE=8 runs stages 8, 8b and 8c from INIT8 (default stage
+# 7's best.pt; the stage-8 run started from the exported stage-7 checkpoint).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-.data/sim2}
@@ -82,6 +85,9 @@ STAGE8_EPOCHS=${STAGE8_EPOCHS:-2}
 STAGE8_MIN=${STAGE8_MIN:-80}
 STAGE8B=${STAGE8B:-build/train_stage8b}
 STAGE8B_MIN=${STAGE8B_MIN:-45}
+STAGE8C=${STAGE8C:-build/train_stage8c}
+STAGE8C_EPOCHS=${STAGE8C_EPOCHS:-4}
+STAGE8C_MIN=${STAGE8C_MIN:-60}
 START_STAGE=${START_STAGE:-1}
 INIT3=${INIT3:-$STAGE2/best.pt}
 INIT4=${INIT4:-$STAGE3/best.pt}
@@ -119,10 +125,10 @@ scenes() {
 # weights INIT (fresh AdamW), cosine over EPOCHS from LR, at most MINUTES, the cache prepared by
 # 2 processes first, further config overrides after CACHE; the best epoch on the first 100 val
 # scenes of DATA is OUT/best.pt. MATCH=1 warm_restart ...: INIT may have another head
-# (--init-matching).
+# (--init-matching); FREEZE="PART ..." warm_restart ...: those parts do not train (--freeze).
 warm_restart() {
   .venv/bin/copad-train --data "$1" --out "$2" --config "$CONFIG" --set lr="$4" "${@:9}" \
-    --init-from "$3" ${MATCH:+--init-matching} --seed "$5" --threads 2 --epochs "$6" \
+    --init-from "$3" ${MATCH:+--init-matching} ${FREEZE:+--freeze $FREEZE} --seed "$5" --threads 2 --epochs "$6" \
     --time-budget-min "$7" --max-val-scenes 100 --cache-dir "$8" \
     --prepare-workers 2 ${RESUME:+--resume}
 }
@@ -173,7 +179,12 @@ MATCH=1 warm_restart "$DATA5" "$STAGE8" "$INIT8" 2e-4 14 "$STAGE8_EPOCHS" "$STAG
 # Stage 8b: one more epoch of stage 8 at a quarter of its starting lr.
 warm_restart "$DATA5" "$STAGE8B" "$STAGE8/best.pt" 5e-5 15 1 "$STAGE8B_MIN" "$CACHE/cache_stage7" \
   best_mode_by=endpoint endpoint_loss_weight=1.0
-.venv/bin/python tools/export_checkpoint.py "$STAGE8B/best.pt" "$SHIPPED"
+# Stage 8c: the head alone (its fresh parts had 3 epochs where the rest had 17; stationary
+# agents drifted), the encoder and the scene interaction frozen.
+FREEZE="encoders global_interaction" warm_restart "$DATA5" "$STAGE8C" "$STAGE8B/best.pt" 3e-4 16 \
+  "$STAGE8C_EPOCHS" "$STAGE8C_MIN" "$CACHE/cache_stage7" best_mode_by=endpoint \
+  endpoint_loss_weight=1.0
+.venv/bin/python tools/export_checkpoint.py "$STAGE8C/best.pt" "$SHIPPED"
 # Without stage 1's data root: seed 21's val split made alone. These are not the same 300 scenes
 # as the val split made together with the train scenes (other targets, other constant-velocity
 # errors); the model card says which split each figure is from.

@@ -416,6 +416,41 @@ def bench_streaming(model: 'str | CoPADConfig' = '', agents=(64,), threads: int 
     return out
 
 
+def bench_rebuild(model: 'str | CoPADConfig' = '', agents=(64,), threads: int = 1,
+                  rounds: int = 6, block: int = 10) -> dict:
+    """What one cache rebuild costs a streaming frame: per round ``block`` streaming frames,
+    then one frame whose update must rebuild the cache from the full 5 s history (what a move
+    of the stream frame did until 2026-12-24, and what a new map still does). p50 ms of both."""
+    old = torch.get_num_threads()
+    out = {'threads': threads, 'results': []}
+    with tempfile.TemporaryDirectory() as d:
+        try:
+            fc = make_forecaster(model, threads, True, d)
+            if fc.stream is None:
+                raise RuntimeError(f'{fc.name} does not stream ({fc.problem})')
+            out['model'] = fc.name
+            for n in agents:
+                arm = _LiveArm(fc, *live_stream(n, 49 + 10 + rounds * (block + 1)))
+                arm.feed(49)
+                for _ in range(10):
+                    arm.step()
+                normal, rebuild = [], []
+                before = fc.stream.stats.rebuilds
+                for _ in range(rounds):
+                    normal += [arm.step()[0] for _ in range(block)]
+                    fc.stream._needs_rebuild = 'benchmark'
+                    rebuild.append(arm.step()[0])
+                if fc.stream.stats.rebuilds - before != rounds:
+                    raise RuntimeError('the forced rebuilds did not all happen')
+                out['results'].append({'agents': n, 'streaming_p50_ms': _stats_ms(normal)['p50_ms'],
+                                       'rebuild_p50_ms': _stats_ms(rebuild)['p50_ms'],
+                                       'frames': len(normal), 'rebuilds': len(rebuild)})
+        finally:
+            torch.set_num_threads(old)
+    out['load_average_end'] = os.getloadavg()
+    return out
+
+
 def bench_stages(model: 'str | CoPADConfig' = '', agents=(64,), threads: int = 1,
                  frames: int = 30, warmup: int = 5) -> dict:
     """Where a streaming frame's time goes: the live path (:func:`time_model_work`'s stream)
@@ -755,7 +790,8 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog='See docs/benchmarking.md.')
     ap.add_argument('what', nargs='*', default=['live', 'forward', 'preprocess', 'train'],
-                    choices=['live', 'stages', 'forward', 'threads', 'preprocess', 'train'],
+                    choices=['live', 'stages', 'rebuild', 'forward', 'threads', 'preprocess',
+                             'train'],
                     help='benchmarks to run (default: live forward preprocess train)')
     ap.add_argument('--checkpoint', default='',
                     help="live/threads: checkpoint ('' = the shipped one)")
@@ -791,6 +827,8 @@ def main(argv=None) -> int:
     if 'stages' in args.what:
         res['stages'] = bench_stages(model, tuple(args.agents or (16, 64, 128)), args.threads,
                                      frames=args.repeats)
+    if 'rebuild' in args.what:
+        res['rebuild'] = bench_rebuild(model, tuple(args.agents or (64,)), args.threads)
     if 'threads' in args.what:
         res['threads'] = bench_threads(model, (args.agents or [64])[0], args.block, args.rounds,
                                        contention=(False,) if args.no_contention

@@ -74,6 +74,13 @@ def test_bench_threads_tiny():
     assert '| 1 busy-loop hog | 2 | PASSIVE |' in bench.threads_markdown(r)
 
 
+def test_bench_rebuild_times_forced_rebuilds_against_streaming_frames():
+    r = bench.bench_rebuild(tiny_config(), agents=(4,), threads=1, rounds=2, block=3)
+    res = r['results'][0]
+    assert (res['agents'], res['frames'], res['rebuilds']) == (4, 6, 2)
+    assert res['streaming_p50_ms'] > 0 and res['rebuild_p50_ms'] > 0
+
+
 def test_bench_stages_split_the_streaming_frame():
     r = bench.bench_stages(tiny_config(), agents=(4,), threads=1, frames=3, warmup=1)
     res = r['results'][0]
