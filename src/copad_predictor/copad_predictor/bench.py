@@ -23,6 +23,7 @@ not a statement about real traffic. See docs/benchmarking.md.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
 import math
@@ -416,37 +417,45 @@ def bench_streaming(model: 'str | CoPADConfig' = '', agents=(64,), threads: int 
     return out
 
 
-def bench_rebuild(model: 'str | CoPADConfig' = '', agents=(64,), threads: int = 1,
-                  rounds: int = 6, block: int = 10) -> dict:
-    """What one cache rebuild costs a streaming frame: per round ``block`` streaming frames,
-    then one frame whose update must rebuild the cache from the full 5 s history (what a move
-    of the stream frame did until 2026-12-24, and what a new map still does). p50 ms of both."""
+@contextlib.contextmanager
+def _streaming_forecaster(model: 'str | CoPADConfig', threads: int):
+    """A streaming forecaster of ``model`` at ``threads`` torch threads (restored on exit);
+    RuntimeError if the model does not stream."""
     old = torch.get_num_threads()
-    out = {'threads': threads, 'results': []}
     with tempfile.TemporaryDirectory() as d:
         try:
             fc = make_forecaster(model, threads, True, d)
             if fc.stream is None:
                 raise RuntimeError(f'{fc.name} does not stream ({fc.problem})')
-            out['model'] = fc.name
-            for n in agents:
-                arm = _LiveArm(fc, *live_stream(n, 49 + 10 + rounds * (block + 1)))
-                arm.feed(49)
-                for _ in range(10):
-                    arm.step()
-                normal, rebuild = [], []
-                before = fc.stream.stats.rebuilds
-                for _ in range(rounds):
-                    normal += [arm.step()[0] for _ in range(block)]
-                    fc.stream._needs_rebuild = 'benchmark'
-                    rebuild.append(arm.step()[0])
-                if fc.stream.stats.rebuilds - before != rounds:
-                    raise RuntimeError('the forced rebuilds did not all happen')
-                out['results'].append({'agents': n, 'streaming_p50_ms': _stats_ms(normal)['p50_ms'],
-                                       'rebuild_p50_ms': _stats_ms(rebuild)['p50_ms'],
-                                       'frames': len(normal), 'rebuilds': len(rebuild)})
+            yield fc
         finally:
             torch.set_num_threads(old)
+
+
+def bench_rebuild(model: 'str | CoPADConfig' = '', agents=(64,), threads: int = 1,
+                  rounds: int = 6, block: int = 10) -> dict:
+    """What one cache rebuild costs a streaming frame: per round ``block`` streaming frames,
+    then one frame whose update must rebuild the cache from the full 5 s history (what a move
+    of the stream frame did until 2026-12-24, and what a new map still does). p50 ms of both."""
+    out = {'threads': threads, 'results': []}
+    with _streaming_forecaster(model, threads) as fc:
+        out['model'] = fc.name
+        for n in agents:
+            arm = _LiveArm(fc, *live_stream(n, 49 + 10 + rounds * (block + 1)))
+            arm.feed(49)
+            for _ in range(10):
+                arm.step()
+            normal, rebuild = [], []
+            before = fc.stream.stats.rebuilds
+            for _ in range(rounds):
+                normal += [arm.step()[0] for _ in range(block)]
+                fc.stream._needs_rebuild = 'benchmark'
+                rebuild.append(arm.step()[0])
+            if fc.stream.stats.rebuilds - before != rounds:
+                raise RuntimeError('the forced rebuilds did not all happen')
+            out['results'].append({'agents': n, 'streaming_p50_ms': _stats_ms(normal)['p50_ms'],
+                                   'rebuild_p50_ms': _stats_ms(rebuild)['p50_ms'],
+                                   'frames': len(normal), 'rebuilds': len(rebuild)})
     out['load_average_end'] = os.getloadavg()
     return out
 
@@ -461,54 +470,47 @@ def bench_stages(model: 'str | CoPADConfig' = '', agents=(64,), threads: int = 1
     output conversion (the snapshot is taken before, as in :func:`time_model_work`). Stages are
     timed by wrapping the methods, so nested stages sum to their parent
     up to the wrapper's cost (~µs)."""
-    old = torch.get_num_threads()
     out = {'threads': threads, 'results': []}
-    with tempfile.TemporaryDirectory() as d:
-        try:
-            fc = make_forecaster(model, threads, True, d)
-            if fc.stream is None:
-                raise RuntimeError(f'{fc.name} does not stream ({fc.problem})')
-            st, m = fc.stream, fc.model
-            times: dict[str, list] = {}
+    with _streaming_forecaster(model, threads) as fc:
+        st, m = fc.stream, fc.model
+        times: dict[str, list] = {}
 
-            def wrap(obj, attr, label):
-                fn = getattr(obj, attr)
+        def wrap(obj, attr, label):
+            fn = getattr(obj, attr)
 
-                def timed(*a, **k):
-                    t = time.perf_counter()
-                    r = fn(*a, **k)
-                    times.setdefault(label, []).append(time.perf_counter() - t)
-                    return r
-                object.__setattr__(obj, attr, timed)      # instance attribute, modules too
-            wrap(st, 'update', 'update')
-            wrap(st.enc, 'encode_steps', 'update.encode_steps')
-            wrap(st.enc, 'headings', 'update.headings')
-            wrap(st, 'predict', 'predict')
-            wrap(st.enc, 'pooled', 'predict.pooling')
-            wrap(m.global_interaction, 'forward', 'predict.interaction')
-            wrap(m, 'decode', 'predict.decode')
-            if m.mode_attention is not None:
-                wrap(m.mode_attention, 'forward', 'predict.decode.mode_attention')
-            wrap(m.decoder, 'forward', 'predict.decode.decoder')
-            for n in agents:
-                arm = _LiveArm(fc, *live_stream(n, 49 + warmup + frames))
-                arm.feed(49)
-                total = []
-                for i in range(warmup + frames):
-                    if i == warmup:
-                        times.clear()
-                    wall, _, _, reason = arm.step()
-                    if reason:
-                        raise RuntimeError(f'fallback: {reason}')
-                    if i >= warmup:
-                        total.append(wall)
-                res = {'agents': n, 'frames': len(total), 'live_predict': _stats_ms(total),
-                       'stages_p50_ms': {k: float(np.median(v) * 1e3) * len(v) / len(total)
-                                         for k, v in sorted(times.items())}}
-                out['results'].append(res)
-            out['model'] = fc.name
-        finally:
-            torch.set_num_threads(old)
+            def timed(*a, **k):
+                t = time.perf_counter()
+                r = fn(*a, **k)
+                times.setdefault(label, []).append(time.perf_counter() - t)
+                return r
+            object.__setattr__(obj, attr, timed)      # instance attribute, modules too
+        wrap(st, 'update', 'update')
+        wrap(st.enc, 'encode_steps', 'update.encode_steps')
+        wrap(st.enc, 'headings', 'update.headings')
+        wrap(st, 'predict', 'predict')
+        wrap(st.enc, 'pooled', 'predict.pooling')
+        wrap(m.global_interaction, 'forward', 'predict.interaction')
+        wrap(m, 'decode', 'predict.decode')
+        if m.mode_attention is not None:
+            wrap(m.mode_attention, 'forward', 'predict.decode.mode_attention')
+        wrap(m.decoder, 'forward', 'predict.decode.decoder')
+        for n in agents:
+            arm = _LiveArm(fc, *live_stream(n, 49 + warmup + frames))
+            arm.feed(49)
+            total = []
+            for i in range(warmup + frames):
+                if i == warmup:
+                    times.clear()
+                wall, _, _, reason = arm.step()
+                if reason:
+                    raise RuntimeError(f'fallback: {reason}')
+                if i >= warmup:
+                    total.append(wall)
+            res = {'agents': n, 'frames': len(total), 'live_predict': _stats_ms(total),
+                   'stages_p50_ms': {k: float(np.median(v) * 1e3) * len(v) / len(total)
+                                     for k, v in sorted(times.items())}}
+            out['results'].append(res)
+        out['model'] = fc.name
     out['load_average_end'] = os.getloadavg()
     return out
 
