@@ -29,8 +29,8 @@ when they are more than ``REBASE_DISTANCE_M`` away from it (a vehicle that drive
 that jumps to another scene). That needs no rebuild: every cached encoding is a function of
 positions relative to its own step's pose, so the origin only enters through float32 rounding
 (< 3e-5 m per coordinate within 500 m), the same rounding by which any two full forwards with
-different scene origins differ. A rebuild there used to cost a full encoder pass (~180 ms at
-64 agents) once per half kilometre driven.
+different scene origins differ. A rebuild there (until 2026-12-24, every 1 km) cost a full
+encoder pass: a 145 ms frame at 64 agents against a 19 ms streaming one (`bench rebuild`).
 
 Only single-view models (fusion 'none' / 'kf', what the node receives) stream; 'ia' / 'ic'
 checkpoints use the full forward (``Forecaster`` falls back and says so).

@@ -331,7 +331,7 @@ def train(args) -> dict:
 def freeze_parts(model: CoPAD, names: list[str]) -> list[str]:
     """Take the named top-level parts of ``model`` out of training (``requires_grad`` off);
     returns the names, sorted, for the checkpoint. Unknown or absent parts are refused."""
-    parts = {n for n, child in model.named_children() if child is not None}
+    parts = {n for n, _ in model.named_children()}         # absent parts (None) are not children
     unknown = sorted(set(names) - parts)
     if unknown:
         raise SystemExit(f'copad-train --freeze: no part named {", ".join(unknown)} in this '

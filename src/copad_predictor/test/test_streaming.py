@@ -28,7 +28,7 @@ T0 = 1_626_000_000 * 1_000_000_000
 #: on these random-weight models; the summation order of the band (full) and one-step (streaming)
 #: PTA adds the rest. The shipped checkpoints measured (test_shipped_checkpoint_streams): 8.5e-5 m
 #: (stage 2), 1.02e-4 m (stage 3), the same with the previous and the gap-aware prior: roundoff
-#: that moves with the weights, so the shipped checkpoint is held to the same bound.
+#: that moves with the weights (the shipped checkpoint's own bound: SHIPPED_LOC_TOL below).
 LOC_TOL = 2e-4
 PROB_TOL = 1e-5
 #: The shipped checkpoint since stage 8c (2026-12-24) streams within 2.3-2.4e-4 m of its full
