@@ -312,6 +312,17 @@ def _safe(node_id: str) -> str:
     return re.sub(r'[^A-Za-z0-9_.]', '_', node_id)
 
 
+def _node_of_safe(network: str, safe: str) -> str:
+    """The node id whose :func:`_safe` form is ``safe`` (ids such as hamburg's ``2084-A`` are
+    written ``2084_A`` into the scene's ``intersect_id``; the key, as ``--junctions`` and
+    ``copad_sim.splits --unseen-junctions`` take it, has the real id). ``safe`` itself when no
+    junction of the network has it (a scene from another version of the network)."""
+    for j in list_junctions(network):
+        if _safe(j.node_id) == safe:
+            return j.node_id
+    return safe
+
+
 def city_spec(key: str) -> JunctionSpec:
     """The JunctionSpec of a city junction: network frame, centre at the node, real UTM offset."""
     j = get_city_junction(key)
@@ -333,7 +344,8 @@ def describe(intersect_id: str) -> dict:
         parts = name.split('-', 3)
         if len(parts) == 4 and parts[1] in NETWORKS:
             return {'city': NETWORKS[parts[1]].city, 'network': parts[1],
-                    'junction': f'{parts[1]}/{parts[3]}', 'kind': parts[2]}
+                    'junction': f'{parts[1]}/{_node_of_safe(parts[1], parts[3])}',
+                    'kind': parts[2]}
     if name.startswith('sim-'):
         from .junctions import JUNCTIONS
         spec = JUNCTIONS.get(name[4:])

@@ -171,3 +171,15 @@ def test_missing_file_named(copied_networks):
     (copied_networks / 'acosta' / 'acosta_tls.add.xml').unlink()
     with pytest.raises(city.CityDataError, match='acosta_tls.add.xml: missing'):
         city.check_network('acosta')
+
+
+def test_describe_gives_the_real_key_of_a_sanitised_node_id():
+    # hamburg's 2084-A is written 2084_A into intersect_id; the key must be the one that
+    # --junctions and copad_sim.splits --unseen-junctions take.
+    j = city.get_city_junction('hamburg/2084-A')
+    spec = city.city_spec(j.key)
+    assert '2084_A' in spec.intersect_id
+    d = city.describe(spec.intersect_id)
+    assert d['junction'] == 'hamburg/2084-A'
+    city.get_city_junction(d['junction'])        # a key that resolves
+    assert city.describe('city-hamburg-priority-nosuchnode#1')['junction'] == 'hamburg/nosuchnode'
