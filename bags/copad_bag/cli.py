@@ -150,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument('bag', metavar='BAG')
     i.add_argument('--check', action='store_true',
                    help='also read (decompress) every chunk: exit 1 naming the first damaged one')
+    i.add_argument('-v', '--verbose', action='store_true',
+                   help='also name .mcap / .db3 files in the folder that metadata.yaml does not '
+                        'list (not part of the bag, not read)')
 
     rp = sub.add_parser('repair', aliases=['reindex'], epilog=EPILOG,
                         help='rebuild a crashed / cut / damaged bag from its intact chunks',
@@ -272,6 +275,9 @@ def _info(a) -> int:
             qos = ', '.join(f'{q.reliability.name.lower()}/{q.durability.name.lower()}/'
                             f'depth {q.depth}' for q in meta.qos) or 'no QoS recorded'
             print(f'  {name} [{meta.msgtype}] {meta.count} msgs ({qos})')
+        if a.verbose:
+            for f in bag.ignored_files:
+                print(f'  ignored {f.name}: not listed in metadata.yaml (not part of the bag)')
         for s in bag.scenes():
             print(f'  scene {s["scene_id"]} ({s["split"]}, {s["map_id"]}): bag '
                   f'{ns_to_seconds(s["bag_start_ns"]):.3f} .. {ns_to_seconds(s["bag_end_ns"]):.3f}'

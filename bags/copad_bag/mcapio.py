@@ -19,7 +19,7 @@ import os
 import struct
 import zlib
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePath
 
 from .bagio import BagError
 
@@ -577,5 +577,43 @@ def _take(res: ScanResult, op, body, pos):
 
 
 def storage_files(folder: Path) -> list[Path]:
+    """Every .mcap / .db3 file in ``folder`` (sorted), whether the bag lists it or not."""
     return sorted(p for p in Path(folder).iterdir() if p.suffix in ('.mcap', '.db3')
                   and p.is_file())
+
+
+def listed_storage_files(folder: Path, max_bytes: int = 16 << 20) -> list[Path] | None:
+    """The storage files ``folder/metadata.yaml`` lists (``rosbag2_bagfile_information.
+    relative_file_paths``, in that order, each taken by its name inside ``folder`` as rosbag2 and
+    rosbags do); None where there is no metadata.yaml or it cannot be read as rosbag2 metadata
+    (over ``max_bytes``, not YAML, no such list of names): the caller then lists the folder."""
+    meta = Path(folder) / 'metadata.yaml'
+    try:
+        if not meta.is_file() or meta.stat().st_size > max_bytes:
+            return None
+        from ruamel.yaml import YAML
+        dct = YAML(typ='safe').load(meta.read_text(encoding='utf-8'))
+        names = dct['rosbag2_bagfile_information']['relative_file_paths']
+    except Exception:  # noqa: BLE001 - unreadable metadata: rosbags says why when it opens it
+        return None
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        return None
+    return [Path(folder) / PurePath(n).name for n in names]
+
+
+def bag_storage_files(folder: Path) -> tuple[list[Path], list[Path]]:
+    """(the storage files of the bag folder, stray ones left out). With a readable metadata.yaml
+    the files it lists, BagError naming a listed file that is not there, and any other .mcap /
+    .db3 in the folder (a copy of another bag's file, say) left out; without one (a crashed
+    recording) every storage file in the folder."""
+    found = storage_files(folder)
+    listed = listed_storage_files(folder)
+    if listed is None:
+        return found, []
+    missing = [p for p in listed if not p.is_file()]
+    if missing:
+        more = f' (and {len(missing) - 1} more)' if len(missing) > 1 else ''
+        raise BagError(f'{folder}: storage file {missing[0].name}, listed in its metadata.yaml '
+                       f'(relative_file_paths), is missing{more}')
+    keep = set(listed)
+    return listed, [p for p in found if p not in keep]

@@ -59,6 +59,8 @@ class Bag:
         self.store = store or typestore()
         if not self.path.exists():
             raise BagError(f'{self.path}: bag not found')
+        #: .mcap / .db3 files in the bag folder that its metadata.yaml does not list (not read).
+        self.ignored_files: list[Path] = []
         # mcap files are checked (footer, summary, chunk index: bounds and caps) before rosbags
         # opens them, and their messages are read by copad_bag.mcapio (bounded decompression).
         try:
@@ -84,8 +86,11 @@ class Bag:
                 meta.qos.extend(qos)
 
     def _storage_files(self) -> list[Path]:
-        """The storage files of the bag; IncompleteBag for a folder without metadata.yaml that
-        holds storage files (a crashed / interrupted recording: also its ``<name>_0/`` folder)."""
+        """The storage files of the bag: those its metadata.yaml lists (relative_file_paths, as
+        rosbags reads them; BagError naming a listed file that is missing; another .mcap / .db3
+        in the folder is left out and named in ``ignored_files``); IncompleteBag for a folder
+        without metadata.yaml that holds storage files (a crashed / interrupted recording: also
+        its ``<name>_0/`` folder)."""
         if self.path.is_file():
             return [self.path]
         meta = self.path / 'metadata.yaml'
@@ -101,7 +106,8 @@ class Bag:
         if meta.stat().st_size > MAX_METADATA_BYTES:
             raise BagError(f'{meta}: {meta.stat().st_size} bytes, over the cap of '
                            f'{MAX_METADATA_BYTES} for metadata.yaml')
-        return mcapio.storage_files(self.path)
+        files, self.ignored_files = mcapio.bag_storage_files(self.path)
+        return files
 
     # ------------------------------------------------------------------ metadata
     @property
@@ -171,8 +177,8 @@ class Bag:
         sources = []
         for k, summary in enumerate(self._mcap):
             chans = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
-            sources.append(((t, k, chans[cid], data) for t, cid, data in
-                            mcapio.iter_messages(summary, chans, start_ns, stop_ns)))
+            sources.append(_tagged(k, chans, mcapio.iter_messages(summary, chans, start_ns,
+                                                                  stop_ns)))
         merged = sources[0] if len(sources) == 1 else heapq.merge(*sources,
                                                                  key=lambda m: m[:2])
         for t, _k, topic, data in merged:
@@ -205,6 +211,14 @@ class Bag:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _tagged(k: int, chans: dict, messages) -> Iterator[tuple]:
+    """(log_time, file index, topic, data) of one storage file's messages. A function, so each
+    file keeps its own ``k`` and channel table (a generator expression in the loop over the
+    files looked both up late: every file's channel ids were resolved with the last file's)."""
+    for t, cid, data in messages:
+        yield t, k, chans[cid], data
 
 
 def read_messages(path, topics=None) -> Iterator[tuple[str, int, object]]:

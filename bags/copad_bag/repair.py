@@ -63,14 +63,16 @@ class RepairResult:
 
 
 def find_storage(path: Path) -> list[Path]:
-    """The storage files of BAG (a file, a bag folder or a recorder's temporary folder)."""
+    """The storage files of BAG (a file, a bag folder or a recorder's temporary folder): for a
+    folder with a readable metadata.yaml the files it lists (a stray .mcap beside them is not
+    part of the bag), else every storage file in it (or in its ``<name>_0/`` folder)."""
     if path.is_file():
         if path.suffix not in ('.mcap', '.db3'):
             raise BagError(f'{path}: not a .mcap / .db3 storage file')
         return [path]
     if not path.is_dir():
         raise BagError(f'{path}: bag not found')
-    files = mcapio.storage_files(path)
+    files, _stray = mcapio.bag_storage_files(path)     # metadata.yaml's list where readable
     if not files:
         files = [f for d in sorted(path.iterdir()) if d.is_dir() for f in mcapio.storage_files(d)]
     if not files:

@@ -81,3 +81,94 @@ def test_qos_translation_for_replay():
     assert mixed.durability == DurabilityPolicy.VOLATILE
     # Round trip through rclpy's profile (what the recorder stores for a discovered publisher).
     assert T.from_rclpy_qos(latched) == T.LATCHED_QOS
+
+
+def test_stray_storage_file_is_not_part_of_the_bag(tiny_bag, tmp_path, cli):
+    """A bag folder holding a copy of ANOTHER bag's .mcap (same topic, other messages): only the
+    files metadata.yaml lists are read (Bag, copad-bag info, repair); a listed file that is
+    missing is an error naming it; without metadata.yaml every storage file is (repair)."""
+    import shutil
+
+    from copad_bag import mcapio
+    from copad_bag.repair import find_storage
+    store = typestore()
+    own = read_track_arrays(tiny_bag, T.VEHICLE_TRACKS)
+    other = tmp_path / 'other'                        # another bag: same topic, later bag times
+    with Bag(tiny_bag) as bag, atomic_bag_writer(other) as w:
+        conn = w.add_connection(T.VEHICLE_TRACKS, T.TRACK_ARRAY, typestore=store)
+        for r in list(bag.raw([T.VEHICLE_TRACKS]))[:5]:
+            w.write(conn, r.bag_ns + 10**12, r.data)
+    bag_dir = tmp_path / 'tiny'
+    shutil.copytree(tiny_bag, bag_dir)
+    stray = bag_dir / 'another_0.mcap'                # sorts before tiny_0.mcap
+    shutil.copy(other / 'other_0.mcap', stray)
+    assert mcapio.storage_files(bag_dir) == [stray, bag_dir / 'tiny_0.mcap']
+
+    with Bag(bag_dir) as bag:
+        assert bag.ignored_files == [stray]
+        assert [p.name for p in bag._storage_files()] == ['tiny_0.mcap']
+        assert sum(1 for _ in bag.raw()) == bag.message_count
+    got = read_track_arrays(bag_dir, T.VEHICLE_TRACKS)
+    assert [ts for ts, _ in got] == [ts for ts, _ in own] and len(got) == 60
+    assert find_storage(bag_dir) == [bag_dir / 'tiny_0.mcap']
+
+    quiet = cli('info', bag_dir, '--check')
+    assert quiet.returncode == 0, quiet.stderr
+    assert 'another_0' not in quiet.stdout and 'all' in quiet.stdout
+    loud = cli('info', bag_dir, '--verbose')
+    assert loud.returncode == 0 and 'ignored another_0.mcap: not listed in metadata.yaml' in \
+        loud.stdout
+
+    (bag_dir / 'tiny_0.mcap').unlink()                # the listed file gone, the stray kept
+    with pytest.raises(BagError, match=r'storage file tiny_0\.mcap, listed in its metadata\.yaml '
+                                       r'\(relative_file_paths\), is missing'):
+        Bag(bag_dir)
+    with pytest.raises(BagError, match=r'tiny_0\.mcap, listed .* is missing'):
+        find_storage(bag_dir)
+
+    (bag_dir / 'metadata.yaml').unlink()              # a crashed recording: all files it holds
+    assert find_storage(bag_dir) == [stray]
+    with pytest.raises(mcapio.IncompleteBag, match='no metadata.yaml'):
+        Bag(bag_dir)
+
+
+def test_split_bag_files_with_their_own_channel_ids(tiny_bag, tmp_path):
+    """A bag of two storage files (rosbag2 splits, both listed in metadata.yaml) whose channel ids
+    differ: each file's messages are read with its own channel table (each file's reader once
+    looked its ids up in the last file's table: KeyError or messages under the wrong topic)."""
+    import shutil
+
+    from ruamel.yaml import YAML
+    store = typestore()
+    other = tmp_path / 'other'                        # one topic only: its channel id is 1
+    with Bag(tiny_bag) as bag, atomic_bag_writer(other) as w:
+        conn = w.add_connection(T.VEHICLE_TRACKS, T.TRACK_ARRAY, typestore=store)
+        for r in list(bag.raw([T.VEHICLE_TRACKS]))[:5]:
+            w.write(conn, r.bag_ns + 10**12, r.data)
+        counts = {t: m.count for t, m in bag.topics.items()}
+    bag_dir = tmp_path / 'tiny'
+    shutil.copytree(tiny_bag, bag_dir)
+    shutil.copy(other / 'other_0.mcap', bag_dir / 'tiny_1.mcap')
+    yaml = YAML(typ='safe')
+    meta = yaml.load((bag_dir / 'metadata.yaml').read_text())
+    info = meta['rosbag2_bagfile_information']
+    info['relative_file_paths'] = ['tiny_0.mcap', 'tiny_1.mcap']
+    info['message_count'] += 5
+    info['duration']['nanoseconds'] += 10**12
+    for t in info['topics_with_message_count']:
+        if t['topic_metadata']['name'] == T.VEHICLE_TRACKS:
+            t['message_count'] += 5
+    with open(bag_dir / 'metadata.yaml', 'w') as f:
+        yaml.dump(meta, f)
+
+    with Bag(bag_dir) as bag:
+        assert [s.path for s in bag._mcap] == [str(bag_dir / 'tiny_0.mcap'),
+                                               str(bag_dir / 'tiny_1.mcap')]
+        assert {ch.topic for ch in bag._mcap[1].channels.values()} == {T.VEHICLE_TRACKS}
+        got = {}
+        for r in bag.raw():
+            got[r.topic] = got.get(r.topic, 0) + 1
+        assert got == {**counts, T.VEHICLE_TRACKS: counts[T.VEHICLE_TRACKS] + 5}
+    frames = read_track_arrays(bag_dir, T.VEHICLE_TRACKS)
+    assert len(frames) == counts[T.VEHICLE_TRACKS] + 5
+    assert (np.diff([ts for ts, _ in frames]) >= 0).all()
