@@ -19,8 +19,12 @@ and byte-mutated bags / scene folders read by the readers of outside files.
 
 Cases run in one worker process (`python -m copad_bag.fuzzing worker`) so the import cost is paid
 once; a case without an answer after --timeout seconds is a hang (the worker is killed and a
-fresh one started). Peak RSS is the worker's ru_maxrss. Prints a JSON summary; exit 0 when every
-target is met, 1 otherwise.
+fresh one started). ``worker_peak_rss_mb`` is the worker process's own peak RSS (its
+``getrusage(RUSAGE_SELF).ru_maxrss``, which it reports with every answer: the highest of those,
+over the fresh workers too; a worker killed after a hang is counted up to its last answer), not
+that of this process's other children (the recorders and players of the kill trials, which
+``RUSAGE_CHILDREN`` counted too); the RSS target is on the worker's peak over its own start (after imports,
+``worker_rss_base_mb``). Prints a JSON summary; exit 0 when every target is met, 1 otherwise.
 """
 from __future__ import annotations
 
@@ -48,6 +52,8 @@ RSS_CAP_MB = 768
 class Worker:
     def __init__(self, timeout):
         self.timeout = timeout
+        self.peak = 0.0              # highest ru_maxrss any worker reported [MB]
+        self.growth = 0.0            # highest (reported peak - that worker's start RSS) [MB]
         self.start()
 
     def start(self):
@@ -57,6 +63,7 @@ class Worker:
                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                                   env=env, bufsize=1)
         self.base = json.loads(self.p.stdout.readline())['rss_mb']
+        self.peak = max(self.peak, self.base)
 
     def run(self, case) -> dict | None:
         self.p.stdin.write(json.dumps(case) + '\n')
@@ -68,7 +75,10 @@ class Worker:
             self.p.wait()
             self.start()
             return None
-        return json.loads(line)
+        r = json.loads(line)
+        self.peak = max(self.peak, r['rss_mb'])
+        self.growth = max(self.growth, r['rss_mb'] - self.base)
+        return r
 
     def close(self):
         self.p.stdin.close()
@@ -197,10 +207,9 @@ def main(argv=None) -> int:
                     res['errors_not_naming_file'] == 0
         if worker is not None:
             worker.close()
-            peak = _children_peak_rss_mb()
-            summary['worker_peak_rss_mb'] = round(peak, 1)
+            summary['worker_peak_rss_mb'] = round(worker.peak, 1)
             summary['rss_cap_mb'] = RSS_CAP_MB
-            ok &= peak - worker.base <= RSS_CAP_MB
+            ok &= worker.growth <= RSS_CAP_MB
     finally:
         if not a.work:
             shutil.rmtree(work, ignore_errors=True)
@@ -211,11 +220,6 @@ def main(argv=None) -> int:
     if a.json:
         Path(a.json).write_text(text + '\n')
     return 0 if ok else 1
-
-
-def _children_peak_rss_mb() -> float:
-    import resource
-    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
 
 
 if __name__ == '__main__':
