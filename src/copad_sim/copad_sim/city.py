@@ -59,6 +59,10 @@ CITY_WANDER = (0.15, 3.0, 0.2)
 #: Krauss dawdling (``sigma``) decided once a second (``sigmaStep``) rather than every 0.1 s
 #: step, so that it changes the speed rather than averaging out within a second.
 CITY_SIGMA_STEP_S = 1.0
+#: Probability that a motor vehicle entering the recorded area on a straight trip through the
+#: junction turns there instead (``simulate._boost_turn``; issue 22 item 3, see
+#: docs/sim_realism.md "More turning trips at the recorded junction").
+CITY_TURN_BOOST = 0.5
 GROUND_Z = 30.0
 
 #: SUMO node type -> junction type of the listing and the scene metadata.

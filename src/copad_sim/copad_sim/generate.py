@@ -198,7 +198,8 @@ def _simulate_city_run(task: RunTask, cfg: GenerateConfig, key: str,
                                 begin_s=city_mod.run_begin(network, demand_seed, n_steps * STEP_S),
                                 record_from=max(0, warm - 100),
                                 region=(node, city_mod.RECORD_RADIUS_M), tls_ids=tls,
-                                wander=city_mod.CITY_WANDER)
+                                wander=city_mod.CITY_WANDER,
+                                turn_boost=city_mod.CITY_TURN_BOOST)
     return _cut_windows(task, cfg, record, mexp, spec, warm, stride, report)
 
 

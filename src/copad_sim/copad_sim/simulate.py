@@ -56,6 +56,8 @@ class SimRecord:
     #: the dataset velocity is the speed along the heading. A long vehicle's centre does not move
     #: along its heading in a turn (the bus's rear axle cuts the corner).
     row_velocity: np.ndarray | None = None
+    #: SUMO ids of the vehicles whose straight trip was turned at the junction (``turn_boost``).
+    turned: tuple[str, ...] = ()
 
     @property
     def times(self) -> np.ndarray:
@@ -93,7 +95,8 @@ def run_simulation(net: str | os.PathLike, routes: str | os.PathLike, n_steps: i
                    extra: tuple[str, ...] = (), begin_s: float = 0.0, record_from: int = 0,
                    region: tuple[str, float] | None = None,
                    tls_ids: tuple[str, ...] | None = None,
-                   wander: tuple[float, float, float] | None = None) -> SimRecord:
+                   wander: tuple[float, float, float] | None = None,
+                   turn_boost: float = 0.0) -> SimRecord:
     """Simulate ``n_steps`` steps of 0.1 s and record all agents and lights.
 
     Deterministic: the same files and seed give the same record. ``pad_ends``: smooth the first
@@ -107,7 +110,9 @@ def run_simulation(net: str | os.PathLike, routes: str | os.PathLike, n_steps: i
     junction (a context subscription; persons are not recorded then), and the speed drift is
     applied to those only; ``tls_ids`` records only these traffic lights; ``wander`` = (relative
     standard deviation, time constant [s], clip) of the vehicles' speed drift (default
-    :data:`WANDER_STD`, :data:`WANDER_TAU_S`, :data:`WANDER_CLIP`).
+    :data:`WANDER_STD`, :data:`WANDER_TAU_S`, :data:`WANDER_CLIP`); ``turn_boost`` (with
+    ``region``): the probability that a motor vehicle planning to go straight through the
+    junction turns there instead (:func:`_boost_turn`).
     """
     import libsumo as ls  # imported lazily: only the simulation needs it
 
@@ -116,7 +121,7 @@ def run_simulation(net: str | os.PathLike, routes: str | os.PathLike, n_steps: i
     try:
         return _record(ls, n_steps, pad_ends, seed if speed_wander else None,
                        record_from=record_from, region=region, tls_ids=tls_ids,
-                       wander_params=wander)
+                       wander_params=wander, turn_boost=turn_boost)
     finally:
         ls.close()
 
@@ -158,6 +163,122 @@ def _wander_persons(ls, state: dict[str, tuple[float, float]], pids: list[str],
         ls.person.setSpeed(pid, base * (1.0 + x))
 
 
+#: Vehicle classes whose straight trips :func:`_boost_turn` may turn (cyclists do not: their
+#: direct left turns deadlock with left-turning cars, see copad_sim.demand).
+TURN_BOOST_CLASSES = frozenset({'passenger', 'taxi', 'private', 'delivery', 'evehicle',
+                                'motorcycle', 'moped', 'ignoring'})
+#: A trip is only turned while the vehicle is at least this far [m] from the junction, so that
+#: it can still change to a lane with the new link (never teleporting, a vehicle stuck in the
+#: wrong lane would block its road for the rest of the run).
+TURN_BOOST_MIN_DIST_M = 60.0
+
+
+def _boost_turn(ls, vid: str, node: str, rng: np.random.Generator) -> bool:
+    """Turn a vehicle's straight trip through ``node`` into a left or right turn there, then on
+    to its old destination (SUMO's router), if the vehicle's class may, it is still
+    :data:`TURN_BOOST_MIN_DIST_M` away, and a turning link of its incoming edge leads to an edge
+    from which the destination is reachable. True when the route was changed.
+
+    Why: the vendored cities' demand is count-based *through* traffic over whole districts;
+    at the recorded junction most trips go straight, so the roadside unit sees few turns (13-15 %
+    of city vehicles turn by > 30 deg in a 10 s window, 37 % at the real junction of issue 22),
+    and turns are where the forecaster misses most."""
+    v = ls.vehicle
+    if v.getVehicleClass(vid) not in TURN_BOOST_CLASSES:
+        return False
+    route = list(v.getRoute(vid))
+    i = max(v.getRouteIndex(vid), 0)
+    k = next((j for j in range(i, len(route) - 1)
+              if ls.edge.getToJunction(route[j]) == node), None)
+    if k is None:
+        return False
+    e_in, e_out = route[k], route[k + 1]
+    try:
+        if v.getDrivingDistance(vid, e_in, ls.lane.getLength(f'{e_in}_0')) < TURN_BOOST_MIN_DIST_M:
+            return False
+        # 'ignoring' (Bologna's cars that ignore access restrictions) may use any lane; it
+        # turns onto lanes open to passenger cars only.
+        vclass = v.getVehicleClass(vid)
+        if vclass == 'ignoring':
+            vclass = 'passenger'
+        links = []
+        for lane in range(ls.edge.getLaneNumber(e_in)):
+            lid = f'{e_in}_{lane}'
+            allowed = ls.lane.getAllowed(lid)
+            if allowed and vclass not in allowed:
+                continue
+            for link in ls.lane.getLinks(lid):
+                to_lane, direction = link[0], link[6]
+                to_allowed = ls.lane.getAllowed(to_lane)
+                if to_allowed and vclass not in to_allowed:
+                    continue
+                links.append((ls.lane.getEdgeID(to_lane), direction))
+        now = {d for e, d in links if e == e_out}
+        if 's' not in now:
+            return False
+        turns = sorted({e for e, d in links if d in 'lrLR' and e != e_out})
+        if not turns:
+            return False
+        rng.shuffle(turns)
+        # On to the old destination, else to the nearest edge of the old route after the
+        # junction that the new exit still reaches (many city trips end on a dead end behind
+        # the junction), never back through the junction by the same arm.
+        goals = [route[-1]] + route[len(route) - 2:k + 1:-1]
+        vtype = v.getTypeID(vid)
+        for e_new in turns:
+            for goal in goals:
+                rest = ls.simulation.findRoute(e_new, goal, vtype).edges
+                if rest and rest[0] == e_new and e_in not in rest:
+                    v.setRoute(vid, route[i:k + 1] + list(rest))
+                    return True
+        # Trips of the district demand often end just behind the junction, where the new exit
+        # cannot lead: then on by a random walk out of the recorded area.
+        for e_new in turns:
+            rest = _walk_on(ls, e_new, vclass, rng, avoid=e_in)
+            if rest:
+                v.setRoute(vid, route[i:k + 1] + rest)
+                return True
+    except ls.TraCIException:
+        return False
+    return False
+
+
+#: A random walk of :func:`_walk_on` ends after this many metres (beyond the recorded radius of
+#: the city profile, 150 m, so the vehicle leaves the scene by driving, not by vanishing).
+WALK_MIN_M = 250.0
+
+
+def _walk_on(ls, edge: str, vclass: str, rng: np.random.Generator, avoid: str = '',
+             tries: int = 4, max_edges: int = 60) -> list[str]:
+    """Edges from ``edge`` on, each a successor of the last by a link the class may take (no
+    U-turns, never ``avoid``), until :data:`WALK_MIN_M` are covered or the road ends there;
+    [] when every try met ``avoid`` or a loop first."""
+    def successors(e):
+        out = set()
+        for lane in range(ls.edge.getLaneNumber(e)):
+            lid = f'{e}_{lane}'
+            allowed = ls.lane.getAllowed(lid)
+            if allowed and vclass not in allowed:
+                continue
+            for link in ls.lane.getLinks(lid):
+                to_allowed = ls.lane.getAllowed(link[0])
+                if link[6] != 't' and (not to_allowed or vclass in to_allowed):
+                    out.add(ls.lane.getEdgeID(link[0]))
+        return sorted(out - {avoid})
+
+    for _ in range(tries):
+        path, length = [edge], ls.lane.getLength(f'{edge}_0')
+        while length < WALK_MIN_M and len(path) < max_edges:
+            nxt = [e for e in successors(path[-1]) if e not in path]
+            if not nxt:
+                break
+            path.append(nxt[int(rng.integers(len(nxt)))])
+            length += ls.lane.getLength(f'{path[-1]}_0')
+        if length >= WALK_MIN_M or not successors(path[-1]):
+            return path
+    return []
+
+
 def _active_logic(ls, tid: str):
     """The programme a traffic light runs now (an additional file can add programmes; the
     last one loaded is the active one)."""
@@ -169,7 +290,8 @@ def _active_logic(ls, tid: str):
 def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = None,
             record_from: int = 0, region: tuple[str, float] | None = None,
             tls_ids: tuple[str, ...] | None = None,
-            wander_params: tuple[float, float, float] | None = None) -> SimRecord:
+            wander_params: tuple[float, float, float] | None = None,
+            turn_boost: float = 0.0) -> SimRecord:
     var = (ls.VAR_POSITION, ls.VAR_ANGLE, ls.VAR_SPEED)
     index: dict[str, int] = {}
     ids: list[str] = []
@@ -198,6 +320,9 @@ def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = 
 
     wander_rng = np.random.default_rng([int(wander_seed), 17]) if wander_seed is not None else None
     wander: dict[str, tuple[float, float]] = {}
+    turn_rng = (np.random.default_rng([int(wander_seed or 0), 23])
+                if turn_boost > 0 and region is not None else None)
+    boosted: list[str] = []
 
     def register(aid: str, vclass: str, dims) -> None:
         index[aid] = len(ids)
@@ -220,6 +345,9 @@ def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = 
                     v = ls.vehicle
                     register(vid, v.getVehicleClass(vid),
                              (v.getLength(vid), v.getWidth(vid), v.getHeight(vid)))
+                    if turn_rng is not None and turn_rng.random() < turn_boost \
+                            and _boost_turn(ls, vid, region[0], turn_rng):
+                        boosted.append(vid)
             if res:
                 keys = sorted(res)
                 rows = np.array([(*res[a][var[0]][:2], res[a][var[1]], res[a][var[2]])
@@ -282,6 +410,7 @@ def _record(ls, n_steps: int, pad_ends: bool = False, wander_seed: int | None = 
         tls_phase=tls_phase,
         tls_remain=tls_remain,
         row_velocity=velocity,
+        turned=tuple(boosted),
     )
 
 
