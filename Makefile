@@ -17,7 +17,7 @@ help:
 	@echo "make fuzz   - long fuzz: both nodes under a hostile mix (COPAD_FUZZ_SECONDS=300) + long property tests"
 	@echo "make sample-bag - regenerate bags/sample (synthesized scenes -> mcap)"
 	@echo "make checkpoint - retrain the shipped checkpoint (CPU, see MODEL_CARD.md)"
-	@echo "make training-mix - generate the >= 20,000-scene city + hand-drawn training mix (.data/mix22, hours)"
+	@echo "make training-mix - generate the >= 20,000-scene city + hand-drawn training mix (.data/mix22, hours; in parts: rerun to go on)"
 	@echo "make junction-eval - generate the evaluation set split by junction and city (.data/junction_eval)"
 	@echo "make clean  - remove build/ (keeps .venv)"
 
