@@ -95,6 +95,10 @@ class OfflineConfig:
     #: Rauch-Tung-Striebel smoothing of the fused pairs over the history (the filter alone lags
     #: at steps only one view saw; the last history step is the same either way).
     smooth: bool = True
+    #: Tracks that only one view saw go through the same filter (and smoother, with ``smooth``)
+    #: with that view's measurements alone, instead of being copied raw. Off by default (what the
+    #: shipped checkpoints trained on); for a vehicle-only baseline filtered as the fused tracks.
+    filter_unmatched: bool = False
 
 
 @dataclass

@@ -25,7 +25,9 @@ Steps of :func:`fuse_scene`:
    :func:`kalman_fuse_pairs`): at every step the vehicle and the roadside measurement, where
    present, are both applied with their own R, so a gap in one view is filled by the other. Rows
    are written at every step where either view saw the object.
-6. Unmatched tracks of both views are kept unchanged (roadside headings un-flipped).
+6. Unmatched tracks of both views are kept unchanged (roadside headings un-flipped); with
+   ``offline.filter_unmatched`` their x, y, v_x, v_y go through the same filter (and smoother)
+   with their one view's measurements (:func:`_filter_single`), z / size / heading unchanged.
 
 Output rows (a :class:`ViewTracks` in the cooperative-view layout):
 - ``track_id``: the vehicle-side id for matched and vehicle-only tracks; roadside-only tracks get
@@ -438,6 +440,24 @@ def roadside_output_ids(roadside_ids, vehicle_ids, prefix: str = 'inf-') -> np.n
         p = p + prefix
 
 
+def _filter_single(g: AgentGrid, idx, k, s, origin, cfg: FusionConfig, side: str):
+    """Rows (k, s) of the unmatched tracks ``idx`` of one view: (position (R, 3), velocity (R, 2)),
+    raw, or with ``offline.filter_unmatched`` x, y and the velocity from :func:`kalman_fuse_pairs`
+    (+ :func:`smooth_pairs` when ``offline.smooth``) fed with this view's measurements only."""
+    a = idx[k]
+    if not cfg.offline.filter_unmatched:
+        return g.position[a, s], g.velocity[a, s]
+    m = g.valid[idx]
+    z = np.concatenate([g.position[idx, :, :2] - origin, g.velocity[idx]], axis=-1)
+    none, zero = np.zeros_like(m), np.zeros_like(z)
+    zv, mv, zi, mi = (z, m, zero, none) if side == 'vehicle' else (zero, none, z, m)
+    xs, Ps = kalman_fuse_pairs(zv, mv, zi, mi, cfg, STEP_S)
+    if cfg.offline.smooth:
+        xs = smooth_pairs(xs, Ps, cfg, STEP_S)
+    pos = np.concatenate([xs[k, s, :2] + origin, g.position[a, s, 2:3]], axis=1)
+    return pos, xs[k, s, 2:]
+
+
 def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
     """Fused rows of one scene (history fused, vehicle future copied); see the module docstring."""
     cfg = config or FusionConfig()
@@ -471,12 +491,13 @@ def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
                 tag=gv.tag[iv], from_side='fused',
                 rows={'car_side_id': car, 'road_side_id': road})
 
-    # --- vehicle-only tracks: unchanged
+    # --- vehicle-only tracks: unchanged (or filtered alone, offline.filter_unmatched)
     if len(uv):
         k, s = np.nonzero(gv.valid[uv])
         a = uv[k]
-        out.add(len(uv), k, ts[s], gv.position[a, s], gv.size[a, s], gv.heading[a, s],
-                gv.velocity[a, s], track_id=gv.track_id[uv], obj_type=gv.obj_type[uv],
+        pos, vel = _filter_single(gv, uv, k, s, origin, cfg, 'vehicle')
+        out.add(len(uv), k, ts[s], pos, gv.size[a, s], gv.heading[a, s],
+                vel, track_id=gv.track_id[uv], obj_type=gv.obj_type[uv],
                 sub_type=gv.sub_type[uv], tag=gv.tag[uv], from_side='veh',
                 car_side_id=gv.track_id[uv], road_side_id='')
 
@@ -485,8 +506,9 @@ def fuse_scene(scene: Scene, config: FusionConfig | None = None) -> ViewTracks:
         out_ids = roadside_output_ids(gi.track_id[ui], gv.track_id, cfg.offline.roadside_id_prefix)
         k, s = np.nonzero(gi.valid[ui])
         a = ui[k]
-        out.add(len(ui), k, ts[s], gi.position[a, s], gi.size[a, s], gi.heading[a, s],
-                gi.velocity[a, s], track_id=out_ids, obj_type=gi.obj_type[ui],
+        pos, vel = _filter_single(gi, ui, k, s, origin, cfg, 'roadside')
+        out.add(len(ui), k, ts[s], pos, gi.size[a, s], gi.heading[a, s],
+                vel, track_id=out_ids, obj_type=gi.obj_type[ui],
                 sub_type=gi.sub_type[ui], tag='OTHERS', from_side='inf', car_side_id='',
                 road_side_id=gi.track_id[ui])
 

@@ -5,7 +5,7 @@ from copad_dataset.scene import Scene
 from copad_fusion import kalman as kf
 from copad_fusion.config import FusionConfig
 from copad_fusion.offline import (fuse_scene, fusion_matches, kalman_fuse_pairs,
-                                  roadside_output_ids)
+                                  roadside_output_ids, smooth_pairs)
 from copad_fusion.synthetic import make_scene, make_view
 
 T0 = 1626158000.0
@@ -251,3 +251,47 @@ def test_smoothing_keeps_the_last_step_and_never_makes_a_lone_measurement_worse(
     assert np.all(np.abs(err_s[gap]) < 0.3 - 1e-3)
     assert np.sqrt(np.mean(err_s[gap] ** 2)) < np.sqrt(np.mean(err_f[gap] ** 2))
     assert np.all(np.abs(err_s) < 0.3)
+
+
+def test_filter_unmatched_filters_one_view_tracks_like_the_fused_pairs():
+    """offline.filter_unmatched: a track only one view saw goes through the same filter and
+    smoother with that view alone (for a vehicle-only baseline filtered as the fused tracks);
+    matched tracks, the future, ids, headings and sizes are unchanged; default off = raw."""
+    rng = np.random.default_rng(4)
+    noisy = _view([_track('v3', ALL, start=(-40.0, 0.0), vel=(4.0, 1.0))])
+    truth = noisy[2].copy()
+    noisy[2][:50] += rng.normal(scale=0.3, size=(50, 2))       # history only
+    sc = _basic_scene()
+    extra = make_view(*noisy, t0=T0, velocity=(4.0, 1.0))
+    sc.vehicle = type(sc.vehicle).concatenate([sc.vehicle.take(sc.vehicle.track_id != 'v3'), extra])
+    raw = fuse_scene(sc)
+    cfg = FusionConfig.from_dict({'offline': {'filter_unmatched': True}})
+    out = fuse_scene(sc, cfg)
+    assert FusionConfig().offline.filter_unmatched is False
+    np.testing.assert_array_equal(_rows(raw, 'v3').position, _rows(sc.vehicle, 'v3').position)
+    for tid in ('v1', 'v2'):                                   # fused pairs: the same either way
+        np.testing.assert_array_equal(_rows(out, tid).position, _rows(raw, tid).position)
+    np.testing.assert_array_equal(out.track_id, raw.track_id)
+    np.testing.assert_array_equal(out.timestamp, raw.timestamp)
+    np.testing.assert_array_equal(out.heading, raw.heading)
+    np.testing.assert_array_equal(out.size, raw.size)
+    f3, r3 = _rows(out, 'v3'), _rows(raw, 'v3')
+    hist = f3.timestamp < T0 + 4.95
+    np.testing.assert_array_equal(f3.position[~hist], r3.position[~hist])   # the future: raw
+    np.testing.assert_array_equal(f3.position[hist, 2], r3.position[hist, 2])
+    # = kalman_fuse_pairs + smooth_pairs with the vehicle measurements alone
+    g = sc.vehicle.take(sc.vehicle.track_id == 'v3').to_grid(sc.timestamps()[:50])
+    z = np.concatenate([g.position[..., :2] - O, g.velocity], axis=-1)
+    xs, ps = kalman_fuse_pairs(z, g.valid, np.zeros_like(z), np.zeros_like(g.valid), cfg)
+    xs = smooth_pairs(xs, ps, cfg)
+    np.testing.assert_allclose(f3.position[hist, :2], xs[0, :, :2] + O, atol=1e-9)
+    np.testing.assert_allclose(f3.velocity[hist], xs[0, :, 2:], atol=1e-9)
+    err_raw = np.sqrt(np.mean(np.sum((r3.position[hist, :2] - truth[:50]) ** 2, axis=1)))
+    err_f = np.sqrt(np.mean(np.sum((f3.position[hist, :2] - truth[:50]) ** 2, axis=1)))
+    assert err_f < 0.7 * err_raw
+    # roadside-only: filtered too, its heading still un-flipped, its id prefixed
+    r9 = _rows(out, 'inf-r9')
+    assert len(r9) == 50 and np.all(r9.from_side == 'inf')
+    np.testing.assert_allclose(r9.heading, np.pi / 2)
+    np.testing.assert_allclose(r9.position[:, :2], _rows(raw, 'inf-r9').position[:, :2],
+                               atol=1e-6)                      # noise-free constant velocity

@@ -114,6 +114,18 @@ DEFINITIONS = {
 }
 
 
+def filter_single_view_config(cfg: CoPADConfig) -> CoPADConfig:
+    """``cfg`` with the fusion's ``offline.filter_unmatched`` on (see --filter-single-view); a
+    checkpoint that does not fuse with the offline Kalman filter (fusion != 'kf') is refused."""
+    from copad_dataset.cliutil import UsageError
+    if cfg.fusion != 'kf':
+        raise UsageError(f"--filter-single-view needs a checkpoint with fusion 'kf' (this one: "
+                         f'{cfg.fusion!r})')
+    fc = dict(cfg.fusion_config or {})
+    fc['offline'] = {**dict(fc.get('offline') or {}), 'filter_unmatched': True}
+    return cfg.replace(fusion_config=fc)
+
+
 def truth_of_config(cfg: CoPADConfig) -> str:
     return 'vehicle-side' if cfg.target_source == 'vehicle' else 'ground-truth'
 
@@ -527,6 +539,12 @@ def main(argv=None) -> int:
                          'the newest step as fused), or kf: filter each fused frame causally '
                          '(history.CausalFilter, the offline fusion\'s forward filter, no cache '
                          'rebuild)')
+    ap.add_argument('--filter-single-view', action='store_true',
+                    help='offline histories of a kf checkpoint: tracks that only one view saw go '
+                         'through the offline fusion\'s Kalman filter and RTS smoother as the '
+                         'fused pairs do (copad_fusion offline.filter_unmatched), instead of raw: '
+                         'a vehicle-only root (tools/variant_root.py --vehicle-only) then gets the '
+                         'smoothing a fused target gets, for a fair cooperative gain')
     ap.add_argument('--temperature', type=float, default=None, metavar='T',
                     help='mode temperature (default: the checkpoint\'s, 1.0 without one)')
     ap.add_argument('--fit-temperature', metavar='OUT',
@@ -542,6 +560,8 @@ def main(argv=None) -> int:
     if args.histories != 'online' and (args.roadside_latency is not None
                                        or args.smooth_history is not None):
         ap.error('--roadside-latency and --smooth-history need --histories online')
+    if args.filter_single_view and args.histories != 'offline':
+        ap.error('--filter-single-view is for the offline histories (--histories offline)')
     args.smooth_history = args.smooth_history or 'kf'      # the predictor node's default
     if args.temperature is not None and not (0 < args.temperature <= 1000):
         ap.error(f'--temperature must be in (0, 1000], got {args.temperature}')
@@ -571,6 +591,8 @@ def _evaluate_cli(args) -> int:
     if args.temperature is not None or args.fit_temperature:
         model.mode_temperature = 1.0 if args.fit_temperature else float(args.temperature)
     cfg = eval_config(cfg, args.truth)
+    if args.filter_single_view:
+        cfg = filter_single_view_config(cfg)
     ids = list_scenes(args.data, args.split)
     ids = ids[:args.max_scenes] if args.max_scenes else ids
     try:
@@ -621,6 +643,8 @@ def _evaluate_cli(args) -> int:
     result.update(checkpoint=str(args.checkpoint), split=args.split, fusion=cfg.fusion,
                   epoch=ckpt.get('epoch'), histories=args.histories,
                   temperature=model_temperature(model))
+    if args.filter_single_view:
+        result.update(filter_single_view=True)
     if args.histories == 'online':
         result.update(roadside_latency_s=latency, smooth_history=args.smooth_history)
     if args.fit_temperature:

@@ -32,6 +32,7 @@ copad_fusion:
     offline.stitch: true
     offline.roadside_id_prefix: inf-
     offline.smooth: true
+    offline.filter_unmatched: false
     online.max_roadside_age: 0.5
     online.keep_gate_factor: 1.5
     online.max_coast: 2.0
