@@ -12,6 +12,17 @@ minFDE / MR of CoPAD and constant velocity, the CoPAD/CV ratio and the cooperati
 runs scored (``copad_predictor.metrics.paired_gain``). A last row pools every junction type. A
 split of 200-300 scenes has 20-60 per type, where one scene moves a row by several per cent: the
 intervals say which rows can be told apart at all.
+
+    python tools/eval_by_junction.py --reuse ROOT=COOP.json:VONLY.json [--reuse ...]
+                                     [--group kind] [--out DIR]
+
+``--reuse``: no runs; the per-target rows of existing ``copad-eval --json`` files (cooperative on
+ROOT, vehicle-only on its twin, e.g. ``tools/variant_root.py --vehicle-only``), paired by scene and
+grouped by the junction of each scene in ROOT; several ``--reuse`` are pooled (scenes as pairs
+(ROOT, scene id), so two roots may use the same ids). ``--group kind`` (default with ``--reuse``): by junction type, the city
+listing's (``copad_sim.city.describe``: signalised, priority, priority_stop, allway_stop,
+roundabout, right_before_left, ...; a hand-drawn junction its spec's kind); ``junction``: by
+junction. The table then has TARGET minFDE / MR (Wilson 95 %) of both runs and the paired gain.
 """
 from __future__ import annotations
 
@@ -22,6 +33,8 @@ import subprocess
 import sys
 from collections import defaultdict
 from pathlib import Path
+
+import numpy as np
 
 from copad_predictor.metrics import paired_gain
 
@@ -68,9 +81,68 @@ def paired_errors(coop: list, vonly: list) -> tuple[list, list]:
     return [c[k] for k in keys], [v[k] for k in keys]
 
 
+def group_of(csv: Path, group: str) -> str:
+    """The scene's junction (``junction_of``) or, ``group='kind'``, its junction type."""
+    if group == 'junction':
+        return junction_of(csv)
+    from copad_sim.city import describe
+    with open(csv, encoding='utf-8') as f:
+        header = f.readline().strip().split(',')
+        row = f.readline().strip().split(',')
+    iid = row[header.index('intersect_id')] if 'intersect_id' in header and row else ''
+    return describe(iid)['kind']
+
+
+def reuse_table(specs: list[str], split: str, group: str) -> tuple[str, dict]:
+    """Markdown table + JSON rows of ``--reuse ROOT=COOP.json:VONLY.json`` (see the doc)."""
+    from copad_predictor.metrics import MISS_THRESHOLD, wilson_interval
+    pairs = defaultdict(list)                     # group -> [(scene, coop minFDE, vonly minFDE)]
+    for spec in specs:
+        root, _, files = spec.partition('=')
+        coop_f, _, vonly_f = files.partition(':')
+        if not (root and coop_f and vonly_f):
+            raise SystemExit(f'eval_by_junction: --reuse {spec!r}: want ROOT=COOP.json:VONLY.json')
+        veh = Path(root) / C / VIEWS[0] / split / 'data'
+        coop = json.loads(Path(coop_f).read_text())['model']['per_target']
+        vonly = {str(r[0]): float(r[2]) for r in
+                 json.loads(Path(vonly_f).read_text())['model']['per_target']}
+        for sid, _, fde in coop:
+            sid = str(sid)
+            if sid in vonly:
+                pairs[group_of(veh / f'{sid}.csv', group)].append((f'{root}/{sid}', float(fde),
+                                                                   vonly[sid]))
+    rows = {}
+    lines = [f'| {group} | paired targets | cooperative minFDE / MR [95 %] | vehicle-only minFDE / '
+             'MR [95 %] | cooperative gain [95 % interval, paired] |', '|---|---|---|---|---|']
+
+    def row(name, items):
+        a = np.array([x[1] for x in items])
+        b = np.array([x[2] for x in items])
+        g, lo, hi = paired_gain(a, b)
+        ka, kb = int((a > MISS_THRESHOLD).sum()), int((b > MISS_THRESHOLD).sum())
+        wa, wb = wilson_interval(ka, len(a)), wilson_interval(kb, len(b))
+        rows[name] = {'targets': len(a), 'cooperative': {'minFDE': float(a.mean()),
+                                                        'MR': ka / len(a), 'MR_ci95': list(wa)},
+                      'vehicle_only': {'minFDE': float(b.mean()), 'MR': kb / len(b),
+                                       'MR_ci95': list(wb)},
+                      'gain_paired': {'gain': g, 'ci95': [lo, hi]}}
+        lines.append(f'| {name} | {len(a)} | {a.mean():.2f} / {ka / len(a):.3f} [{wa[0]:.2f}, '
+                     f'{wa[1]:.2f}] | {b.mean():.2f} / {kb / len(b):.3f} [{wb[0]:.2f}, '
+                     f'{wb[1]:.2f}] | {100 * g:+.1f} % [{100 * lo:+.1f}, {100 * hi:+.1f}] |')
+    for name in sorted(pairs):
+        row(name, pairs[name])
+    row('all', [x for v in pairs.values() for x in v])
+    return '\n'.join(lines), rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--data', required=True, type=Path, help='copad-sim root (V2X-Seq-TFD layout)')
+    ap.add_argument('--data', type=Path, help='copad-sim root (V2X-Seq-TFD layout)')
+    ap.add_argument('--reuse', action='append', metavar='ROOT=COOP.json:VONLY.json',
+                    help='no runs: group the per-target rows of these copad-eval JSONs')
+    ap.add_argument('--group', choices=('junction', 'kind'), default=None,
+                    help='group by junction or by junction type (default: junction, kind with '
+                         '--reuse)')
     ap.add_argument('--split', default='val')
     ap.add_argument('--checkpoint', default=str(ROOT / 'src/copad_predictor/copad_predictor/'
                                                        'checkpoints/copad_sim.safetensors'))
@@ -78,6 +150,28 @@ def main(argv=None) -> int:
     ap.add_argument('--out', type=Path, default=ROOT / 'build/model_card/by_junction')
     ap.add_argument('--cache-dir', default=str(ROOT / 'build/cache'))
     args = ap.parse_args(argv)
+    if args.reuse:
+        if args.data:
+            ap.error('--reuse takes the roots in its specs: leave --data out')
+        for spec in args.reuse:
+            root = Path(spec.partition('=')[0])
+            files = [Path(f) for f in spec.partition('=')[2].split(':') if f]
+            if not (root / C / VIEWS[0] / args.split / 'data').is_dir() or not all(
+                    f.is_file() for f in files):
+                print(f'eval_by_junction: --reuse {spec}: no such root or file', file=sys.stderr)
+                return 2
+        group = args.group or 'kind'
+        table, rows = reuse_table(args.reuse, args.split, group)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f'by_{group}.md').write_text(
+            'TARGET_AGENT, reused runs: ' + ', '.join(args.reuse) + f'\n\n{table}\n')
+        (args.out / f'by_{group}.json').write_text(json.dumps(rows, indent=1))
+        print(table)
+        return 0
+    if args.data is None:
+        ap.error('--data (or --reuse) is required')
+    if args.group == 'kind':
+        ap.error('--group kind goes with --reuse')
     data = args.data.resolve()
     veh = data / C / 'vehicle-trajectories' / args.split / 'data'
     if not veh.is_dir():
