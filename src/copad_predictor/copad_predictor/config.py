@@ -94,6 +94,13 @@ class CoPADConfig:
     # trajectory at its last valid step. minFDE and MR judge only that point, and the Laplace
     # NLL divides its error by the endpoint's scale, the largest of the path (loss.py).
     endpoint_loss_weight: float = 0.0
+    #: Ours (1 = every agent counts the same): agents whose true future turns (the direction of
+    #: their endpoint in their own frame more than ``turn_angle_deg`` off the heading, having
+    #: moved at least ``turn_min_path_m``) weigh this much in every loss term (issue 22 item 4:
+    #: turns are a small share of the training agents and most of the misses on real traffic).
+    turn_loss_weight: float = 1.0
+    turn_angle_deg: float = 30.0
+    turn_min_path_m: float = 5.0
 
     # ------------------------------------------------------------------ data pipeline
     map_radius: float = 50.0         # [m] lane vectors kept within this distance of an agent
@@ -134,6 +141,8 @@ class CoPADConfig:
             errors.append(f'fusion={self.fusion!r} (one of {FUSION_MODES})')
         if self.num_anchors not in ANCHOR_STEPS:
             errors.append(f'num_anchors={self.num_anchors} (one of {sorted(ANCHOR_STEPS)})')
+        if not self.turn_loss_weight > 0:
+            errors.append(f'turn_loss_weight={self.turn_loss_weight!r} (> 0)')
         if self.cls_target not in ('soft', 'hard'):
             errors.append(f"cls_target={self.cls_target!r} ('soft' or 'hard')")
         if self.best_mode_by not in ('path', 'endpoint'):

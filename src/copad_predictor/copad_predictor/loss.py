@@ -15,7 +15,9 @@ ground-truth future is rotated by R_i^T, as the model's outputs are).
 - L_anchor: Huber loss (delta ``huber_delta``) between mode k*'s anchors and the ground truth at
   the anchor steps (where that step is valid), summed over x/y, averaged over valid anchors.
 
-Agents that count: real agents with ``predict_mask`` and at least one valid future step.
+Agents that count: real agents with ``predict_mask`` and at least one valid future step. Each
+term is a weighted mean over them: weight ``turn_loss_weight`` for an agent whose true future
+turns (:func:`turning_agents`), 1 for the others (all 1 by default: the loss above exactly).
 """
 from __future__ import annotations
 
@@ -52,6 +54,17 @@ def best_mode(loc: torch.Tensor, y: torch.Tensor, valid: torch.Tensor, by: str =
     return dist.argmin(dim=-1), dist
 
 
+def turning_agents(y: torch.Tensor, valid: torch.Tensor, angle_deg: float,
+                   min_path_m: float) -> torch.Tensor:
+    """y (M,F,2) true future in each agent's frame (x = its heading), valid (M,F) -> (M,) bool:
+    the endpoint (last valid step) lies more than ``angle_deg`` off the x axis and at least
+    ``min_path_m`` from the origin (a left or right turn or a U-turn; a lane change or a curve
+    of a few degrees is not)."""
+    end = y[torch.arange(y.shape[0], device=y.device), last_valid_step(valid)]      # (M, 2)
+    off = torch.atan2(end[:, 1], end[:, 0]).abs()
+    return (off > torch.deg2rad(torch.tensor(float(angle_deg)))) & (end.norm(dim=-1) >= min_path_m)
+
+
 def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> dict:
     """Returns dict(loss, reg, cls, anchor, endpoint) of scalars and ``num_agents`` (int)."""
     y, valid = local_targets(batch)
@@ -68,31 +81,36 @@ def copad_loss(out: dict[str, torch.Tensor], batch: Batch, cfg: CoPADConfig) -> 
     ar = torch.arange(m, device=loc.device)
     loc_b, scale_b = loc[ar, best], scale[ar, best]                            # (M, F, 2)
     nll = (torch.log(2 * scale_b) + (y - loc_b).abs() / scale_b).sum(dim=-1)    # (M, F)
-    vf = valid.to(nll.dtype)
-    reg = (nll * vf).sum() / vf.sum().clamp(min=1.0)
+    w = torch.ones(m, dtype=nll.dtype, device=nll.device)                      # (M,)
+    if cfg.turn_loss_weight != 1.0:
+        turn = turning_agents(y, valid, cfg.turn_angle_deg, cfg.turn_min_path_m)
+        w = torch.where(turn, torch.full_like(w, cfg.turn_loss_weight), w)
+    vf = valid.to(nll.dtype) * w[:, None]
+    reg = (nll * vf).sum() / vf.sum().clamp(min=1e-6)
 
     logp = F.log_softmax(logits, dim=-1)
     if cfg.cls_target == 'soft':
         target = F.softmax(-dist, dim=-1).detach()
-        cls = -(target * logp).sum(dim=-1).mean()
+        cls_i = -(target * logp).sum(dim=-1)                                   # (M,)
     else:
-        cls = F.nll_loss(logp, best)
+        cls_i = F.nll_loss(logp, best, reduction='none')
+    cls = (cls_i * w).sum() / w.sum()
 
     anchor = zero
     if cfg.num_anchors:
         steps_idx = torch.tensor([s - 1 for s in cfg.anchor_steps], device=loc.device)
         anc = out['anchors'][has][ar, best]                                    # (M, A, 2)
         gt = y[:, steps_idx]                                                   # (M, A, 2)
-        av = valid[:, steps_idx].to(anc.dtype)                                 # (M, A)
+        av = valid[:, steps_idx].to(anc.dtype) * w[:, None]                   # (M, A)
         hub = F.huber_loss(anc, gt, reduction='none', delta=cfg.huber_delta).sum(dim=-1)
-        anchor = (hub * av).sum() / av.sum().clamp(min=1.0)
+        anchor = (hub * av).sum() / av.sum().clamp(min=1e-6)
     endpoint = zero
     if cfg.endpoint_loss_weight:
         # the winner's final trajectory (not its anchor) at each agent's last valid step
         last = last_valid_step(valid)                                          # (M,)
         end_pred, end_gt = loc_b[ar, last], y[ar, last]                        # (M, 2)
-        endpoint = F.huber_loss(end_pred, end_gt, reduction='none',
-                                delta=cfg.huber_delta).sum(dim=-1).mean()
+        endpoint = (F.huber_loss(end_pred, end_gt, reduction='none',
+                                 delta=cfg.huber_delta).sum(dim=-1) * w).sum() / w.sum()
     loss = reg + cls + cfg.anchor_loss_weight * anchor + cfg.endpoint_loss_weight * endpoint
     return {'loss': loss, 'reg': reg.detach(), 'cls': cls.detach(),
             'anchor': anchor.detach(), 'endpoint': endpoint.detach(), 'num_agents': m}

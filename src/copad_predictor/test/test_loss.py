@@ -130,3 +130,60 @@ def test_endpoint_term_hand_computed(tiny, heading):
     batch.target_valid[0, 0, -1] = False
     res = copad_loss(out, batch, cfg)
     assert float(res['endpoint']) == pytest.approx(0.0, abs=1e-5)
+
+
+def test_turning_agents_by_endpoint_direction():
+    from copad_predictor.loss import turning_agents
+    f = 50
+    t = torch.arange(1, f + 1).float()
+    straight = torch.stack((t, torch.zeros(f)), -1)
+    lane_change = torch.stack((t, 3.5 * torch.clamp(t / 30, max=1)), -1)        # 4 deg at 50 m
+    right = torch.stack((torch.clamp(t, max=10), -torch.clamp(t - 10, min=0)), -1)  # ends (10,-40)
+    standing_jitter = torch.stack((0.1 * torch.ones(f), 0.3 * torch.ones(f)), -1)  # 72 deg, 0.3 m
+    y = torch.stack((straight, lane_change, right, standing_jitter))
+    valid = torch.ones(4, f, dtype=torch.bool)
+    assert turning_agents(y, valid, 30.0, 5.0).tolist() == [False, False, True, False]
+    valid[2, 25:] = False                     # the endpoint is the last valid step: (10, -15)
+    assert turning_agents(y, valid, 30.0, 5.0).tolist() == [False, False, True, False]
+
+
+def test_turn_loss_weight_is_a_weighted_mean_over_agents(tiny):
+    # two agents: one straight, fitted exactly by mode 0; one turning right, every mode 2 m off
+    batch, out = _one_agent_batch()
+    f = 50
+    t = torch.arange(1, f + 1).float()
+    right = torch.stack((torch.clamp(t, max=10), -torch.clamp(t - 10, min=0)), -1)
+    b2 = Batch(**{k: torch.cat((v, v), dim=1) if torch.is_tensor(v) and v.dim() >= 2 and
+                  v.shape[1] == 1 else v for k, v in vars(batch).items()})
+    b2.target[0, 1] = right + b2.frame_pos[0, 1]
+    loc = out['loc'].repeat(1, 2, 1, 1, 1).clone()
+    loc[0, 1] = right + torch.tensor([0.0, 2.0])
+    out2 = {'loc': loc, 'scale': torch.ones_like(loc), 'logits': torch.zeros(1, 2, 2),
+            'anchors': loc[:, :, :, [24, 49]]}
+    cfg1 = tiny(num_modes=2, endpoint_loss_weight=1.0)
+    base = copad_loss(out2, b2, cfg1)
+    assert copad_loss(out2, b2, tiny(num_modes=2, endpoint_loss_weight=1.0,
+                                     turn_loss_weight=1.0))['loss'] == base['loss']
+    w3 = copad_loss(out2, b2, tiny(num_modes=2, endpoint_loss_weight=1.0, turn_loss_weight=3.0))
+    # per-agent terms: straight agent reg 2 log 2, endpoint 0; turning agent reg 2 log 2 + 2,
+    # endpoint Huber(2) = 1.5; weighted means with weights (1, 1) and (1, 3)
+    r0, r1 = 2 * math.log(2.0), 2 * math.log(2.0) + 2.0
+    assert float(base['reg']) == pytest.approx((r0 + r1) / 2, abs=1e-4)
+    assert float(w3['reg']) == pytest.approx((r0 + 3 * r1) / 4, abs=1e-4)
+    assert float(base['endpoint']) == pytest.approx(1.5 / 2, abs=1e-4)
+    assert float(w3['endpoint']) == pytest.approx(3 * 1.5 / 4, abs=1e-4)
+    assert float(w3['loss']) > float(base['loss'])
+    with pytest.raises(ValueError):
+        tiny(turn_loss_weight=0.0)
+
+
+def test_default_yaml_is_the_dump_of_every_default():
+    # config/default.yaml says it holds every field of CoPADConfig: it must not go stale
+    import dataclasses
+    from pathlib import Path
+
+    import yaml
+
+    from copad_predictor.config import CoPADConfig
+    path = Path(__file__).resolve().parents[1] / 'copad_predictor' / 'config' / 'default.yaml'
+    assert yaml.safe_load(path.read_text()) == dataclasses.asdict(CoPADConfig())
