@@ -500,6 +500,10 @@ class FusionNode(Node):
                       dds_profile=DDS_PROFILE['why'],
                       **self.counts,
                       **{f'reason.{k}': v for k, v in sorted(self.reasons.items())})
+        # Readers the fused-track writer has matched (DDS endpoint matching, which the ROS
+        # graph can show before it is done): a frame published now reaches these, and only
+        # these (copad_testing's wait_for_diagnostics waits on it).
+        values[f'matched_subscribers.{self.pub.topic_name}'] = self.pub.get_subscription_count()
         statuses.append(self.diag.status(FUSION_STATUS, level, message, values,
                                          hardware_id='copad_fusion'))
         self.diag.publish(statuses)

@@ -148,7 +148,9 @@ class RosTestNode:
         listens)."""
         self._wait_until(lambda: self.node.count_subscribers(topic), count, timeout,
                          f'no subscriber on {topic}')
-        time.sleep(0.2)          # graph discovery leads the publisher-side match a little
+        # The graph leads the publishers' match (by seconds at times, see wait_for_diagnostics,
+        # which waits for the fusion node's writer itself).
+        time.sleep(0.2)
 
     def wait_for_diagnostics(self, *names: str, timeout: float = 20.0) -> None:
         """Block until ``/diagnostics`` has carried a status of each node named (a status name
@@ -156,14 +158,34 @@ class RosTestNode:
         says its executor is spinning: a node whose subscriptions are matched (``wait_for_*``)
         may still be finishing its start-up (loading the model, freezing start-up objects out of
         the garbage collector) while frames sent to it pile up in its reader queue, and a queue
-        of 10 frames is 1 s of a 10 Hz stream."""
+        of 10 frames is 1 s of a 10 Hz stream. A status that reports
+        ``matched_subscribers.<topic>`` (the fusion node: its fused-track writer) must also
+        show as many matched readers as the graph shows subscriptions on that topic (so the
+        fusion's first frame reaches the predictor, not only the graph entry of its
+        subscription)."""
         from diagnostic_msgs.msg import DiagnosticArray
         if getattr(self, '_diagnostics', None) is None:
             self._diagnostics = self.collect('/diagnostics', DiagnosticArray)
+        deadline = time.monotonic() + timeout
         seen = lambda: {n for n in names for m in self._diagnostics.messages  # noqa: E731
                         for st in m.status if st.name.startswith(n)}
         self._wait_until(lambda: len(seen()), len(names), timeout,
                          f'no /diagnostics status from {", ".join(sorted(set(names) - seen()))}')
+        while (missing := self._unmatched(names)):
+            if time.monotonic() > deadline:
+                raise CollectTimeout(f'after {timeout:.1f} s a writer has not matched every '
+                                     f'subscription the graph shows: {"; ".join(missing)}')
+            time.sleep(0.02)
+
+    def _unmatched(self, names) -> list[str]:
+        """``matched_subscribers.<topic>`` values of the newest status of each node named that
+        are below the subscriptions the graph shows on that topic: the ROS graph lists a
+        subscription before the DDS writer of a node has matched it, and a frame that writer
+        publishes before it has is not delivered to it (a predictor started just after the
+        fusion node missed the first 0.2-0.6 s of fused frames, tests/test_readme_example.py).
+        -> ['<status>: <topic> matched N of M', ...]"""
+        from .matching import unmatched
+        return unmatched(self._diagnostics.messages, names, self.node.count_subscribers)
 
     def close(self) -> None:
         self._stop.set()
