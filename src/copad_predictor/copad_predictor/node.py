@@ -259,10 +259,22 @@ class PredictorNode(Node):
         kwargs = dict(device=self.device, num_threads=self.num_threads,
                       streaming=v['streaming'], max_agents=self.max_agents)
         self.forecaster = Forecaster(self.checkpoint, **kwargs)
+        # The history filter's noise from the checkpoint, as copad-eval --histories online takes
+        # it (the shipped checkpoints' fusion_config is empty: the defaults). Imported here, not
+        # at module level (copad_predictor.data.preprocess would load torch and scipy before
+        # rclpy.init).
+        from copad_fusion.config import FusionConfig
+        cfg = self.forecaster.cfg
+        try:
+            fusion_config = (FusionConfig.from_dict(cfg.fusion_config or None)
+                             if cfg is not None else None)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StartupError(f'checkpoint {self.checkpoint}: its fusion_config is not a '
+                               f'valid copad_fusion config ({type(exc).__name__}: {exc})') from None
         self.live = LivePredictor(self.forecaster, max_agents=self.max_agents,
                                   drop_after_s=v['drop_after_s'],
                                   min_history_steps=self.min_history, frame_id=self.frame_id,
-                                  smooth_history=v['smooth_history'])
+                                  smooth_history=v['smooth_history'], fusion_config=fusion_config)
         self.history = self.live.history
         self.lanes = None
         self.lights: dict[str, str] = {}
