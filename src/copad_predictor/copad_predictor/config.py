@@ -31,7 +31,9 @@ class ConfigMismatchError(ValueError):
 #: what a stored model computes, with the value that reproduces the training before they
 #: existed: a stored config without one of them has that value (any other missing field is an
 #: error, ``CoPADConfig.from_dict``).
-ADDED_TRAINING_FIELDS: dict[str, Any] = {'best_mode_by': 'path', 'endpoint_loss_weight': 0.0}
+ADDED_TRAINING_FIELDS: dict[str, Any] = {'best_mode_by': 'path', 'endpoint_loss_weight': 0.0,
+                                          'turn_loss_weight': 1.0, 'turn_angle_deg': 30.0,
+                                          'turn_min_path_m': 5.0}
 
 
 @dataclass

@@ -118,3 +118,17 @@ def test_matching_weights_copy_what_fits_and_list_the_rest(tiny):
     bad['decoder.token_in.weight'] = torch.full_like(src['decoder.token_in.weight'], float('nan'))
     with pytest.raises(CheckpointError, match='non-finite'):
         fit_matching_weights(model, bad, 'bad.pt')
+
+
+def test_every_shipped_checkpoint_loads_with_this_code():
+    # A config field added for training must be in ADDED_TRAINING_FIELDS, or the stored
+    # checkpoints stop loading and every predictor falls back to constant velocity.
+    from pathlib import Path
+
+    from copad_predictor.checkpoint import load_model
+    from copad_predictor.inference import SHIPPED_CHECKPOINT
+    shipped = sorted(Path(SHIPPED_CHECKPOINT).parent.glob('*.safetensors'))
+    assert Path(SHIPPED_CHECKPOINT) in shipped
+    for path in shipped:
+        model, cfg, _ = load_model(path)
+        assert sum(p.numel() for p in model.parameters()) > 0, path
