@@ -32,28 +32,24 @@ from pathlib import Path
 
 import numpy as np
 
+from copad_predictor.metrics import bootstrap_mean_interval, wilson_interval
+
 ROOT = Path(__file__).resolve().parent.parent
 CKPT = ROOT / 'src/copad_predictor/copad_predictor/checkpoints/copad_sim.safetensors'
 MISS_M = 2.0
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return float('nan'), float('nan')
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return c - h, c + h
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """MR interval: :func:`copad_predictor.metrics.wilson_interval` at z = 1.96."""
+    return wilson_interval(k, n, z=1.96)
 
 
 def boot_ci(x, n_boot: int = 2000) -> tuple[float, float]:
-    x = np.asarray(x, dtype=np.float64)
+    """minFDE interval: :func:`copad_predictor.metrics.bootstrap_mean_interval` (seed 0); NaNs
+    below 2 targets."""
     if len(x) < 2:
         return float('nan'), float('nan')
-    rng = np.random.default_rng(0)
-    m = x[rng.integers(0, len(x), (n_boot, len(x)))].mean(axis=1)
-    return float(np.percentile(m, 2.5)), float(np.percentile(m, 97.5))
+    return bootstrap_mean_interval(x, resamples=n_boot, seed=0)
 
 
 def path_manoeuvre(gt_csv: Path) -> str:
