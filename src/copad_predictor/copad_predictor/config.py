@@ -33,7 +33,7 @@ class ConfigMismatchError(ValueError):
 #: error, ``CoPADConfig.from_dict``).
 ADDED_TRAINING_FIELDS: dict[str, Any] = {'best_mode_by': 'path', 'endpoint_loss_weight': 0.0,
                                           'turn_loss_weight': 1.0, 'turn_angle_deg': 30.0,
-                                          'turn_min_path_m': 5.0}
+                                          'turn_min_path_m': 5.0, 'map_attr_dropout': 0.0}
 
 
 @dataclass
@@ -103,6 +103,9 @@ class CoPADConfig:
     turn_loss_weight: float = 1.0
     turn_angle_deg: float = 30.0
     turn_min_path_m: float = 5.0
+    #: Ours (0 = off): probability per training scene that its lanes lose their turn /
+    #: intersection labels (data/augment.py; a real map may lack or define them otherwise).
+    map_attr_dropout: float = 0.0
 
     # ------------------------------------------------------------------ data pipeline
     map_radius: float = 50.0         # [m] lane vectors kept within this distance of an agent
@@ -143,6 +146,8 @@ class CoPADConfig:
             errors.append(f'fusion={self.fusion!r} (one of {FUSION_MODES})')
         if self.num_anchors not in ANCHOR_STEPS:
             errors.append(f'num_anchors={self.num_anchors} (one of {sorted(ANCHOR_STEPS)})')
+        if not 0.0 <= self.map_attr_dropout <= 1.0:
+            errors.append(f'map_attr_dropout={self.map_attr_dropout!r} (0..1)')
         if not self.turn_loss_weight > 0:
             errors.append(f'turn_loss_weight={self.turn_loss_weight!r} (> 0)')
         if self.cls_target not in ('soft', 'hard'):

@@ -35,6 +35,7 @@ from copad_dataset.errors import LOGGER, RepairReport
 from torch.utils.data import DataLoader, Sampler
 from torch.utils.data.distributed import DistributedSampler
 
+from .augment import drop_map_attributes
 from .checkpoint import fit_matching_weights, fit_weights, load_checkpoint, save_checkpoint
 from .config import ConfigMismatchError, CoPADConfig
 from .data.batch import collate
@@ -254,6 +255,11 @@ def train(args) -> dict:
                    file=sys.stderr, mininterval=1.0)
         for batch in bar:
             batch = batch.to(device)
+            if cfg.map_attr_dropout:
+                # draws by (seed, epoch, step, rank): the same after --resume
+                gen = torch.Generator().manual_seed(
+                    ((args.seed * 1000 + epoch) * 1_000_000 + step) * 64 + rank)
+                drop_map_attributes(batch, cfg.map_attr_dropout, gen)
             res = copad_loss(ddp(batch), batch, cfg)
             opt.zero_grad(set_to_none=True)
             res['loss'].backward()

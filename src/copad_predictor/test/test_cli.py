@@ -274,3 +274,30 @@ def test_repairs_are_one_summary_line_and_a_bad_cell_one_error_line(dataset, tmp
     assert main(['--data', str(data), '--out', str(tmp_path / 'run2'), '--no-cache']) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith('copad-train: error: ') and "split 'train'" in err[-1]
+
+
+def test_train_with_map_attr_dropout_and_turn_weight(dataset, tmp_path, monkeypatch):
+    # the training-only augmentation runs in the loop, reproducibly (the same weights twice), and
+    # changes what the model is trained on (other weights than without it)
+    import copad_predictor.train as train_mod
+    from copad_predictor.checkpoint import load_checkpoint
+    root, cfg = dataset
+    calls = []
+    orig = train_mod.drop_map_attributes
+
+    def counting(batch, p, gen):
+        calls.append(p)
+        return orig(batch, p, gen)
+
+    monkeypatch.setattr(train_mod, 'drop_map_attributes', counting)
+    common = ['--data', str(root), '--config', str(cfg), '--no-cache', '--epochs', '1']
+    runs = {}
+    for name, sets in (('a', ['map_attr_dropout=1.0', 'turn_loss_weight=2.0']),
+                       ('b', ['map_attr_dropout=1.0', 'turn_loss_weight=2.0']),
+                       ('off', [])):
+        assert train_mod.main(common + ['--out', str(tmp_path / name), '--set', *sets]) == 0
+        runs[name], _ = load_checkpoint(tmp_path / name / 'last.pt')
+    assert calls and set(calls) == {1.0}
+    sd = {k: v['state_dict'] for k, v in runs.items()}
+    assert all(torch.equal(sd['a'][k], sd['b'][k]) for k in sd['a'])
+    assert any(not torch.equal(sd['a'][k], sd['off'][k]) for k in sd['a'])

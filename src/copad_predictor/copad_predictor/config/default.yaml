@@ -41,6 +41,7 @@ endpoint_loss_weight: 0.0
 turn_loss_weight: 1.0
 turn_angle_deg: 30.0
 turn_min_path_m: 5.0
+map_attr_dropout: 0.0
 map_radius: 50.0
 lane_vector_length: 4.0
 max_lane_vectors: 600
