@@ -1,6 +1,6 @@
-"""Fast CDR encoding straight from numpy (no per-point message objects): PredictionArray here,
-and :class:`CdrWriter` for other messages with long point sequences (the predictor's RViz
-markers, ``copad_predictor.markers``).
+"""Fast CDR encoding straight from numpy (no per-point message objects): PredictionArray and
+LaneMap here, and :class:`CdrWriter` for other messages with long point sequences (the
+predictor's RViz markers, ``copad_predictor.markers``).
 
 A forecast of 64 agents is 64 x 6 x 50 = 19,200 points; building that many rclpy ``Point``
 objects costs tens of milliseconds, more than the model. This encoder writes the same bytes
@@ -8,7 +8,9 @@ objects costs tens of milliseconds, more than the model. This encoder writes the
 node publishes them as a serialized message (``Publisher.publish(bytes)``).
 
 ``test_cdr.py`` checks that rclpy and rosbags both decode the result to the same values as
-:func:`copad_msgs_py.convert.arrays_to_prediction_array`, so the two cannot drift apart silently.
+:func:`copad_msgs_py.convert.arrays_to_prediction_array`, and that a LaneMap's bytes are those
+rclpy serialises for :func:`copad_msgs_py.convert.lanes_to_lane_map`, so they cannot drift apart
+silently.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import struct
 
 import numpy as np
 
+from copad_msgs_py import codes
 from copad_msgs_py.arrays import PredictionArrays
 
 _HEADER = b'\x00\x01\x00\x00'      # CDR little endian encapsulation
@@ -173,3 +176,27 @@ def encode_prediction_array(p: PredictionArrays) -> bytes:
         if scales is not None:
             fills.append((at_scales[j], points_bytes(scales[rest, j])))
     return repeat_record(w, start, 8, fills)
+
+
+def encode_lane_map(map_id: str, lanes, frame_id: str = 'map', stamp_ns: int = 0) -> bytes:
+    """copad_msgs/LaneMap CDR bytes of ``lanes`` (copad_dataset.scene.LaneSegmentData), built
+    from numpy (a city map as rclpy objects would be 10^6 Point objects)."""
+    turn = {name: i for i, name in enumerate(codes.TURN_DIRECTIONS)}
+    w = CdrWriter()
+    w.time(stamp_ns)
+    w.string(frame_id)
+    w.string(map_id)
+    w.u32(len(lanes))
+    for lane in lanes:
+        w.string(str(lane.lane_id))
+        w.points(np.asarray(lane.centerline, np.float64).reshape(-1, 2))
+        w.raw(bytes((int(bool(lane.is_intersection)), turn[str(lane.turn_direction).upper()],
+                     int(bool(lane.has_traffic_control)))))
+        w.string(str(lane.lane_type or ''))
+        for refs in (lane.predecessors, lane.successors):
+            w.u32(len(refs))
+            for r in refs:
+                w.string(str(r))
+        w.string(str(lane.l_neighbor_id or ''))
+        w.string(str(lane.r_neighbor_id or ''))
+    return w.bytes()

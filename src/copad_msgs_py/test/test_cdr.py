@@ -45,3 +45,38 @@ def test_fast_encoding_decodes_to_the_same_values(n, scales, k, t):
         assert (back.stamp_ns, back.model, back.time_step_ns) == (p.stamp_ns, p.model, 100_000_000)
     # same length as what rclpy itself serialises (padding aside, the layout is identical)
     assert len(raw) == len(serialize_message(convert.arrays_to_prediction_array(p)))
+
+
+def test_lane_map_encoding_decodes_to_what_rclpy_builds():
+    """encode_lane_map (numpy, for city maps) against the same lanes built as messages
+    (convert.lanes_to_lane_map): rclpy and rosbags read its bytes back to the same header, map id
+    and lanes, and rclpy's own serialisation has the same length (the layout is identical; its
+    padding bytes are not zeroed). Empty and one-point centerlines, no lane type, references, a
+    non-ASCII id, zero lanes."""
+    from copad_dataset.scene import LaneSegmentData
+
+    from copad_msgs.msg import LaneMap
+    from copad_msgs_py.cdr import encode_lane_map
+    rng = np.random.default_rng(3)
+    lanes = [LaneSegmentData(lane_id='a', centerline=np.zeros((0, 2)), lane_type=None),
+             LaneSegmentData(lane_id='b\u00e9', centerline=np.array([[1.5, 2.5]]),
+                             turn_direction='left', is_intersection=True, r_neighbor_id='a',
+                             predecessors=['a', 'x'], successors=[]),
+             LaneSegmentData(lane_id='c', centerline=rng.normal(419000.0, 50.0, (7, 2)),
+                             has_traffic_control=True, l_neighbor_id='b\u00e9',
+                             successors=['a'])]
+    stamp = 1_646_000_061_800_000_123
+    for some, frame in ((lanes, 'map'), (lanes[1:], ''), ([], 'utm_50n')):
+        raw = encode_lane_map('m1', some, frame_id=frame, stamp_ns=stamp)
+        built = convert.lanes_to_lane_map(some, 'm1', stamp, frame_id=frame)
+        assert len(raw) == len(serialize_message(built))
+        want = convert.lane_map_to_lanes(built)
+        for msg in (deserialize_message(raw, LaneMap),
+                    typestore().deserialize_cdr(raw, 'copad_msgs/msg/LaneMap')):
+            assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == divmod(stamp, 10**9)
+            assert (msg.header.frame_id, msg.map_id) == (frame, 'm1')
+            got = convert.lane_map_to_lanes(msg)
+            assert len(got) == len(want) == len(some)
+            for g, w in zip(got, want):
+                np.testing.assert_array_equal(g.centerline, w.centerline)
+                assert {**vars(g), 'centerline': None} == {**vars(w), 'centerline': None}

@@ -10,66 +10,12 @@ a map at the default caps is ingested, and the node's own frame counters) is ``-
 from __future__ import annotations
 
 import argparse
-import struct
 import sys
 import time
 
 import numpy as np
 
-
-class _Writer:
-    """Little-endian CDR (alignment relative to the 4-byte encapsulation header)."""
-
-    def __init__(self):
-        self.b = bytearray(b'\x00\x01\x00\x00')
-
-    def align(self, n: int) -> None:
-        self.b += b'\x00' * ((-(len(self.b) - 4)) % n)
-
-    def u32(self, v: int) -> None:
-        self.align(4)
-        self.b += struct.pack('<I', v)
-
-    def i32(self, v: int) -> None:
-        self.align(4)
-        self.b += struct.pack('<i', v)
-
-    def string(self, s: str) -> None:
-        raw = s.encode()
-        self.u32(len(raw) + 1)
-        self.b += raw + b'\x00'
-
-
-def encode_lane_map(map_id: str, lanes, frame_id: str = 'map', stamp_ns: int = 0) -> bytes:
-    """copad_msgs/LaneMap CDR bytes of ``lanes`` (LaneSegmentData), built from numpy (a city map
-    as rclpy objects would be 10^6 Point objects)."""
-    from copad_msgs_py import codes
-    turn = {name: i for i, name in enumerate(codes.TURN_DIRECTIONS)}
-    w = _Writer()
-    w.i32(stamp_ns // 1_000_000_000)
-    w.u32(stamp_ns % 1_000_000_000)
-    w.string(frame_id)
-    w.string(map_id)
-    w.u32(len(lanes))
-    for lane in lanes:
-        w.string(str(lane.lane_id))
-        pts = np.asarray(lane.centerline, np.float64).reshape(-1, 2)
-        w.u32(len(pts))
-        if len(pts):
-            w.align(8)
-            xyz = np.zeros((len(pts), 3), '<f8')
-            xyz[:, :2] = pts
-            w.b += xyz.tobytes()
-        w.b += bytes((int(bool(lane.is_intersection)), turn[str(lane.turn_direction).upper()],
-                      int(bool(lane.has_traffic_control))))
-        w.string(str(lane.lane_type or ''))
-        for refs in (lane.predecessors, lane.successors):
-            w.u32(len(refs))
-            for r in refs:
-                w.string(str(r))
-        w.string(str(lane.l_neighbor_id or ''))
-        w.string(str(lane.r_neighbor_id or ''))
-    return bytes(w.b)
+from copad_msgs_py.cdr import encode_lane_map
 
 
 def city_lanes(n_lanes: int, points_per_lane: int = 10, lane_length_m: float = 30.0,
