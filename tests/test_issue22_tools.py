@@ -1,6 +1,7 @@
 """Issue-22 baseline tools: tools/calibration_transfer.py (the temperature fitted on one file, scored
-on another; the "within 2 m" ECE never below its floor at any temperature) and
-tools/variant_root.py (vehicle-only and Lanelet2 round-trip twins of a copad-sim split)."""
+on another; the "within 2 m" ECE never below its floor at any temperature),
+tools/calibration_report.py (its scores at a given temperature) and tools/variant_root.py
+(vehicle-only and Lanelet2 round-trip twins of a copad-sim split)."""
 import json
 import subprocess
 import sys
@@ -58,6 +59,37 @@ def test_fit_on_one_file_scored_on_another(tmp_path):
                           str(tmp_path / 'none.npz')], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and 'no such file' in bad.stderr
 
+
+def test_calibration_report_is_the_transfer_scores_at_a_given_temperature(tmp_path):
+    """calibration_report.py --temperature T prints calibration_transfer.py's ECE within 2 m,
+    winner NLL and Brier-minFDE at T = 1 and T (the same scores); a missing file: exit 2."""
+    _records(tmp_path / 'fit.npz', 1)
+    _records(tmp_path / 'other.npz', 2)
+    out = tmp_path / 'r.json'
+    r = subprocess.run([sys.executable, str(ROOT / 'tools/calibration_transfer.py'), '--fit',
+                        str(tmp_path / 'fit.npz'), '--json', str(out),
+                        f'other={tmp_path / "other.npz"}'], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    j = json.loads(out.read_text())
+    t = j['fit']['temperature']
+    rep = subprocess.run([sys.executable, str(ROOT / 'tools/calibration_report.py'),
+                          '--temperature', repr(t), '--png', str(tmp_path / 'rep.png'),
+                          f'other={tmp_path / "other.npz"}'], capture_output=True, text=True,
+                         timeout=120)
+    assert rep.returncode == 0, rep.stderr
+    rows = [ln.split(' | ') for ln in rep.stdout.splitlines()[2:]]
+    assert len(rows) == 4 and (tmp_path / 'rep.png').stat().st_size > 0
+    for (label, grp, n, tt, ece, nll, brier), (key, want_t) in zip(
+            rows, [('1.0000', 1.0), (f'{t:.4f}', t)] * 2):
+        s = j['scored']['other'][grp][key]
+        assert (label, n, tt) == ('| other', str(s['agents']), f'{want_t:.3f}')
+        assert (ece, nll, brier) == (f'{s["ece_2m"]:.3f}', f'{s["nll_winner"]:.3f}',
+                                     f'{s["brier_minFDE"]:.2f} |')
+    bad = subprocess.run([sys.executable, str(ROOT / 'tools/calibration_report.py'),
+                          '--temperature', '1', f'x={tmp_path / "none.npz"}'],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and 'no such file' in bad.stderr
 
 def test_variant_roots(tmp_path):
     from copad_sim.cli import main as sim

@@ -9,43 +9,41 @@ with, which the file names; any other temperature follows exactly: softmax(z / T
 apply_temperature(softmax(z / T), T' / T)). Per file and agent set: the endpoint ECE ("this
 mode's endpoint is within 2 m", 10 equal-width bins over all modes of all agents), the NLL of
 the winning mode and Brier-minFDE, at T = 1 and at ``--temperature``. The PNG: the reliability
-curves of every file at both temperatures (all agents).
+curves of every file at both temperatures (all agents). The scores are
+``tools/calibration_transfer.py``'s (which fits T on another file and adds the ECE floor and the
+best-mode ECE); this is its table at a temperature given instead of fitted.
+Exit 0 done, 2 usage / missing input.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from calibration_transfer import first_missing, record_files, scored  # noqa: E402
 
 
 def main(argv=None) -> int:
-    from copad_predictor.calibration import apply_temperature, winner_nll
-    from copad_predictor.metrics import endpoint_reliability
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('records', nargs='+', help='LABEL=RECORDS.npz')
     ap.add_argument('--temperature', type=float, required=True)
     ap.add_argument('--png')
     args = ap.parse_args(argv)
+    files = record_files(args.records)
+    missing = first_missing([f for _, f in files])
+    if missing:
+        print(f'calibration_report: {missing}: no such file', file=sys.stderr)
+        return 2
     curves = {}
     print('| evaluation | agents | n | T | ECE within 2 m | NLL of the winning mode | '
           'Brier-minFDE |')
     print('|---|---|---|---|---|---|---|')
-    for spec in args.records:
-        label, path = spec.split('=', 1)
-        d = np.load(path)
-        t0 = float(d['temperature'])
-        for g in ('target', 'all'):
-            p0, fde_k = d[f'{g}_probs'], d[f'{g}_mode_fde']
-            best, fde = d[f'{g}_best'].astype(int), d[f'{g}_fde']
-            for t in (1.0, args.temperature):
-                p = apply_temperature(p0, t / t0)
-                rel = endpoint_reliability(p, fde_k)
-                bf = float(np.mean(fde + (1.0 - p[np.arange(len(p)), best]) ** 2))
-                print(f'| {label} | {g} | {len(p)} | {t:.3f} | {rel["ece"]:.3f} | '
-                      f'{winner_nll(p, best):.3f} | {bf:.2f} |')
-                if g == 'all':
-                    curves[f'{label}, T = {t:.2f}'] = rel
+    for label, g, t, s in scored(files, args.temperature):
+        print(f'| {label} | {g} | {s["agents"]} | {t:.3f} | {s["ece_2m"]:.3f} | '
+              f'{s["nll_winner"]:.3f} | {s["brier_minFDE"]:.2f} |')
+        if g == 'all':
+            curves[f'{label}, T = {t:.2f}'] = s['rel_2m']
     if args.png:
         from copad_predictor.plotting import plot_reliability
         plot_reliability(curves, args.png, event='within',

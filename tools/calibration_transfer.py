@@ -48,6 +48,28 @@ def scores(p, d, g) -> dict:
             'rel_2m': rel}
 
 
+def record_files(specs) -> list[tuple[str, str]]:
+    """LABEL=RECORDS.npz (or RECORDS.npz, labelled by its stem) -> [(label, path)]."""
+    return [(s.split('=', 1) if '=' in s else (Path(s).stem, s)) for s in specs]
+
+
+def first_missing(paths) -> str | None:
+    """The first of ``paths`` that is no file, or None."""
+    return next((str(f) for f in paths if not Path(f).is_file()), None)
+
+
+def scored(files, t: float):
+    """(label, agent set, T, :func:`scores`) of every (label, RECORDS.npz) of ``files`` and agent
+    set (targets, all agents) at T = 1 and at ``t``, in that order."""
+    from copad_predictor.calibration import apply_temperature
+    for label, f in files:
+        r = np.load(f)
+        t0 = float(r['temperature'])
+        for grp in ('target', 'all'):
+            for tt in (1.0, t):
+                yield label, grp, tt, scores(apply_temperature(r[f'{grp}_probs'], tt / t0), r, grp)
+
+
 def main(argv=None) -> int:
     from copad_predictor.calibration import OBJECTIVES, apply_temperature, fit_temperature
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -59,11 +81,11 @@ def main(argv=None) -> int:
     ap.add_argument('--title', help='title of the PNG')
     ap.add_argument('--json', type=Path)
     args = ap.parse_args(argv)
-    files = [(s.split('=', 1) if '=' in s else (Path(s).stem, s)) for s in args.records]
-    for f in [str(args.fit)] + [f for _, f in files]:
-        if not Path(f).is_file():
-            print(f'calibration_transfer: {f}: no such file', file=sys.stderr)
-            return 2
+    files = record_files(args.records)
+    missing = first_missing([args.fit] + [f for _, f in files])
+    if missing:
+        print(f'calibration_transfer: {missing}: no such file', file=sys.stderr)
+        return 2
     d = np.load(args.fit)
     g = args.agents
     p1 = apply_temperature(d[f'{g}_probs'], 1.0 / float(d['temperature']))   # back to T = 1
@@ -77,20 +99,14 @@ def main(argv=None) -> int:
           'NLL winner | Brier-minFDE |')
     print('|---|---|---|---|---|---|---|---|---|')
     out, curves = {'fit': {**fit, 'file': str(args.fit), 'agent_set': g}, 'scored': {}}, {}
-    for label, f in files:
-        r = np.load(f)
-        t0 = float(r['temperature'])
-        for grp in ('target', 'all'):
-            for tt in (1.0, t):
-                p = apply_temperature(r[f'{grp}_probs'], tt / t0)
-                s = scores(p, r, grp)
-                print(f'| {label} | {grp} | {s["agents"]} | {tt:.3f} | {s["ece_2m"]:.3f} | '
-                      f'{s["floor_2m"]:.3f} | {s["ece_best"]:.3f} | {s["nll_winner"]:.3f} | '
-                      f'{s["brier_minFDE"]:.2f} |')
-                out['scored'].setdefault(label, {}).setdefault(grp, {})[f'{tt:.4f}'] = {
-                    k: v for k, v in s.items() if k != 'rel_2m'}
-                if grp == 'all':
-                    curves[f'{label}, T = {tt:.2f}'] = s['rel_2m']
+    for label, grp, tt, s in scored(files, t):
+        print(f'| {label} | {grp} | {s["agents"]} | {tt:.3f} | {s["ece_2m"]:.3f} | '
+              f'{s["floor_2m"]:.3f} | {s["ece_best"]:.3f} | {s["nll_winner"]:.3f} | '
+              f'{s["brier_minFDE"]:.2f} |')
+        out['scored'].setdefault(label, {}).setdefault(grp, {})[f'{tt:.4f}'] = {
+            k: v for k, v in s.items() if k != 'rel_2m'}
+        if grp == 'all':
+            curves[f'{label}, T = {tt:.2f}'] = s['rel_2m']
     if args.png:
         from copad_predictor.plotting import plot_reliability
         plot_reliability(curves, args.png, event='within',
