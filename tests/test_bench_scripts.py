@@ -1,6 +1,5 @@
 """Smoke tests of the benchmark scripts (tools/bench.py, tools/bench_nodes.py): tiny sizes, the
 JSON schema and the latency accounting; no timing assertions."""
-import importlib.util
 import json
 import math
 import subprocess
@@ -9,18 +8,13 @@ from pathlib import Path
 
 import pytest
 
+from copad_testing import load_module
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _load(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / 'tools' / f'{name}.py')
-    mod = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(ROOT / 'tools'))
-    try:
-        spec.loader.exec_module(mod)
-    finally:
-        sys.path.remove(str(ROOT / 'tools'))
-    return mod
+    return load_module(ROOT / 'tools' / f'{name}.py', sibling_imports=True)
 
 
 def test_all_frames_percentiles_count_misses_as_inf():

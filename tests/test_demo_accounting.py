@@ -1,18 +1,16 @@
 """tools/demo.py's frame accounting: every vehicle frame is predicted or a miss with its reason,
 and the latency percentiles count the misses (+inf) as tools/bench_nodes.py does."""
-import importlib.util
 import sys
 from pathlib import Path
 from types import SimpleNamespace
+
+from copad_testing import load_module
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _demo():
-    spec = importlib.util.spec_from_file_location('copad_demo', ROOT / 'tools' / 'demo.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_module(ROOT / 'tools' / 'demo.py', 'copad_demo')
 
 
 class _Pred(SimpleNamespace):

@@ -2,7 +2,6 @@
 about a minute (``COPAD_SOAK_MINUTES``), the node's RSS slope over the second half under a
 generous bound. The 30-minute run of the issue's target (<= 0.1 MB/min) is the same command:
 ``python tools/soak_fusion.py --minutes 30 --out soak.json``."""
-import importlib.util
 import json
 import os
 import sys
@@ -10,16 +9,15 @@ from pathlib import Path
 
 import pytest
 
+from copad_testing import load_module
+
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[1]
 MINUTES = float(os.environ.get('COPAD_SOAK_MINUTES', '1'))
 
 
 def _soak():
-    spec = importlib.util.spec_from_file_location('soak_fusion', ROOT / 'tools' / 'soak_fusion.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_module(ROOT / 'tools' / 'soak_fusion.py')
 
 
 def test_slope_helper():

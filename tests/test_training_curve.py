@@ -1,18 +1,15 @@
 """tools/plot_training_curve.py: a curve over two validation sets and a reference row."""
-import importlib.util
 import sys
 from pathlib import Path
+
+from copad_testing import load_module
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELDS = 'epoch,train_loss,train_reg,train_cls,train_anchor,lr,val_minFDE,val_all_minFDE,val_MR,complete,val_set'
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location('plot_training_curve',
-                                                  ROOT / 'tools' / 'plot_training_curve.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_module(ROOT / 'tools' / 'plot_training_curve.py')
 
 
 def test_two_val_sets_are_two_lines_and_a_reference_row_has_no_train_point(tmp_path, monkeypatch):

@@ -170,11 +170,10 @@ def test_per_class_rows_use_the_truth_type():
 
 
 def test_demo_prints_paths_outside_the_repository(tmp_path):
-    import importlib.util
     from pathlib import Path
+
+    from copad_testing import load_module
     root = Path(__file__).resolve().parents[3]
-    spec = importlib.util.spec_from_file_location('copad_demo', root / 'tools' / 'demo.py')
-    demo = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(demo)
+    demo = load_module(root / 'tools' / 'demo.py', 'copad_demo')
     assert demo.shown(tmp_path / 'x.log') == (tmp_path / 'x.log').resolve()
     assert demo.shown(root / 'build' / 'demo') == Path('build/demo')

@@ -11,11 +11,12 @@ Helpers: :func:`start_fusion`, :func:`start_predictor`, :func:`play_bag`, :func:
 :func:`make_tracks`, :func:`straight_line_frames`, :func:`publish_frames`; assertions
 :func:`assert_every_agent_predicted`, :func:`assert_probabilities_sum_to_one`,
 :func:`assert_latency_within`; metrics :func:`prediction_metrics`; the newest /diagnostics values
-of a status :func:`latest_status_values`. See the README section
+of a status :func:`latest_status_values`; a script imported by path :func:`load_module`. See the README section
 "Testing your stack against CoPAD".
 """
 from copad_testing.isolation import (DomainLease, ManagedProcess, ProcessGroup,  # noqa: F401
                                      isolated_env, pid_exists, wait_until)
+from copad_testing.modules import load_module  # noqa: F401
 
 
 def __getattr__(name):
