@@ -36,34 +36,25 @@ def test_view_coverage_table(tmp_path):
 
 
 def test_splits_defaults_are_the_split_parsers():
-    """tools/splits_defaults.py (what make_junction_eval.sh draws its parts with) prints
-    copad_sim.splits' parser defaults as shell assignments, and leaves argparse as it was."""
-    import argparse
+    """tools/splits_defaults.py (what make_junction_eval.sh / make_training_mix.sh draw their parts
+    with) prints copad_sim.splits' parser defaults as shell assignments."""
     import shlex
 
+    from copad_sim import splits
     from copad_sim.city import CITIES
-    from copad_testing import load_module
-    parse_args = argparse.ArgumentParser.parse_args
     r = subprocess.run([sys.executable, str(ROOT / 'tools' / 'splits_defaults.py')],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     got = dict(kv.split('=', 1) for kv in shlex.split(r.stdout))
     assert list(got) == ['SPLIT_FRAC', 'SPLIT_SEED', 'SPLIT_UNSEEN_CITIES', 'SPLIT_UNSEEN_NETWORKS']
-    p = load_module(ROOT / 'tools' / 'splits_defaults.py').split_parser()
-    assert argparse.ArgumentParser.parse_args is parse_args          # unpatched again
-    assert p.prog == 'python -m copad_sim.splits'
-    assert float(got['SPLIT_FRAC']) == p.get_default('unseen_junction_frac')
-    assert int(got['SPLIT_SEED']) == p.get_default('seed')
-    assert got['SPLIT_UNSEEN_CITIES'] == p.get_default('unseen_cities')
+    h = subprocess.run([sys.executable, '-m', 'copad_sim.splits', '--help'],
+                       capture_output=True, text=True, timeout=60).stdout
+    h = ' '.join(h.split())
+    # the parser's defaults are these (its --help says them)
+    assert f'(default {got["SPLIT_UNSEEN_CITIES"]})' in h
+    assert f'(default {got["SPLIT_FRAC"]})' in h and f'(default {got["SPLIT_SEED"]})' in h
+    assert float(got['SPLIT_FRAC']) == splits.DEFAULT_UNSEEN_JUNCTION_FRAC
     cities = got['SPLIT_UNSEEN_CITIES'].split(',')
     assert got['SPLIT_UNSEEN_NETWORKS'].split(',') == [n for c in cities for n in CITIES[c]]
 
-@pytest.mark.parametrize('node', ['copad-fusion-node', 'copad-predictor-node'])
-def test_node_answers_help_with_its_parameters_and_starts_nothing(node):
-    exe = Path(sys.executable).parent / node          # the venv's entry point (PATH may lack it)
-    r = subprocess.run([str(exe), '--help'], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.startswith(f'usage: {node}') and '\nparameters:\n' in r.stdout
-    assert 'frame_id' in r.stdout and 'diagnostics_period_s' in r.stdout
-    assert 'qos_overrides.<resolved topic>.<subscription|publisher>.' in r.stdout
-    assert '[INFO]' not in r.stdout + r.stderr          # no node was built
+

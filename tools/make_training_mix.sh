@@ -33,7 +33,8 @@ SPLITS=${SPLITS:-1}
 ONLY=${ONLY:-}
 PY=${PY:-.venv/bin/python}
 SIM=${SIM:-.venv/bin/copad-sim}
-TRAINJ=$($PY -c "from copad_sim import city, splits; print(','.join(k for k in city.resolve(('bologna',)) if not splits.held_out(k, 0.2, 0)))")
+# Bologna's junctions that copad_sim.splits' default draw does not hold out.
+TRAINJ=$($PY -c "from copad_sim import city, splits as s; print(','.join(k for k in city.resolve(('bologna',)) if not s.held_out(k, s.DEFAULT_UNSEEN_JUNCTION_FRAC, s.DEFAULT_SEED)))")
 mkdir -p "$OUT/parts"
 stamp() { echo "== $(date -u +%H:%M:%S) $* | $(uptime | sed 's/.*load/load/')"; }
 

@@ -42,6 +42,12 @@ from pathlib import Path
 from .city import describe
 
 SPLITS = ('train', 'val', 'unseen_junction', 'unseen_city')
+#: The default held-out draw (``--unseen-cities``, ``--unseen-junction-frac``, ``--seed``): the
+#: one place of it, for the scripts whose data must agree with it (tools/make_junction_eval.sh,
+#: tools/make_training_mix.sh, through tools/splits_defaults.py).
+DEFAULT_UNSEEN_CITIES = ('hamburg', 'berlin')
+DEFAULT_UNSEEN_JUNCTION_FRAC = 0.2
+DEFAULT_SEED = 0
 COOP = 'cooperative-vehicle-infrastructure'
 VIEW_PARTS = (f'{COOP}/vehicle-trajectories', f'{COOP}/infrastructure-trajectories',
               f'{COOP}/cooperative-trajectories', 'single-vehicle/trajectories',
@@ -170,16 +176,17 @@ def main(argv=None) -> int:
                                              'unseen_city roots.')
     ap.add_argument('sources', nargs='+', type=Path, help='V2X-Seq-TFD roots (copad-sim output)')
     ap.add_argument('-o', '--out', required=True, type=Path, help='output folder')
-    ap.add_argument('--unseen-cities', default='hamburg,berlin',
-                    help='comma-separated cities never trained on (default hamburg,berlin)')
-    ap.add_argument('--unseen-junction-frac', type=float, default=0.2,
-                    help='share of the other city junctions held out (default 0.2)')
+    ap.add_argument('--unseen-cities', default=','.join(DEFAULT_UNSEEN_CITIES),
+                    help='comma-separated cities never trained on (default %(default)s)')
+    ap.add_argument('--unseen-junction-frac', type=float, default=DEFAULT_UNSEEN_JUNCTION_FRAC,
+                    help='share of the other city junctions held out (default %(default)s)')
     ap.add_argument('--unseen-junctions', default='',
                     help='comma-separated junction keys always held out (e.g. acosta/27, or a '
                          'hand-drawn name)')
     ap.add_argument('--holdout-handdrawn', action='store_true',
                     help='hand-drawn junctions take part in the held-out draw too')
-    ap.add_argument('--seed', type=int, default=0, help='seed of the held-out draw')
+    ap.add_argument('--seed', type=int, default=DEFAULT_SEED,
+                    help='seed of the held-out draw (default %(default)s)')
     ap.add_argument('--copy', action='store_true', help='copy the files instead of symlinks')
     ap.add_argument('-v', '--verbose', action='store_true', help='one line per junction')
     args = ap.parse_args(argv)
