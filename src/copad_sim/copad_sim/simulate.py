@@ -201,18 +201,7 @@ def _boost_turn(ls, vid: str, node: str, rng: np.random.Generator) -> bool:
         vclass = v.getVehicleClass(vid)
         if vclass == 'ignoring':
             vclass = 'passenger'
-        links = []
-        for lane in range(ls.edge.getLaneNumber(e_in)):
-            lid = f'{e_in}_{lane}'
-            allowed = ls.lane.getAllowed(lid)
-            if allowed and vclass not in allowed:
-                continue
-            for link in ls.lane.getLinks(lid):
-                to_lane, direction = link[0], link[6]
-                to_allowed = ls.lane.getAllowed(to_lane)
-                if to_allowed and vclass not in to_allowed:
-                    continue
-                links.append((ls.lane.getEdgeID(to_lane), direction))
+        links = edge_links(ls, e_in, vclass)
         now = {d for e, d in links if e == e_out}
         if 's' not in now:
             return False
@@ -243,6 +232,22 @@ def _boost_turn(ls, vid: str, node: str, rng: np.random.Generator) -> bool:
     return False
 
 
+def edge_links(ls, edge: str, vclass: str) -> list[tuple[str, str]]:
+    """(next edge, SUMO link direction 's' / 'l' / 'r' / 't' / 'L' / 'R' ...) of every link from a
+    lane of ``edge`` that ``vclass`` may use to a lane it may use."""
+    out = []
+    for lane in range(ls.edge.getLaneNumber(edge)):
+        lid = f'{edge}_{lane}'
+        allowed = ls.lane.getAllowed(lid)
+        if allowed and vclass not in allowed:
+            continue
+        for link in ls.lane.getLinks(lid):
+            to_allowed = ls.lane.getAllowed(link[0])
+            if not to_allowed or vclass in to_allowed:
+                out.append((ls.lane.getEdgeID(link[0]), link[6]))
+    return out
+
+
 #: A random walk of :func:`_walk_on` ends after this many metres (beyond the recorded radius of
 #: the city profile, 150 m, so the vehicle leaves the scene by driving, not by vanishing).
 WALK_MIN_M = 250.0
@@ -254,17 +259,7 @@ def _walk_on(ls, edge: str, vclass: str, rng: np.random.Generator, avoid: str = 
     U-turns, never ``avoid``), until :data:`WALK_MIN_M` are covered or the road ends there;
     [] when every try met ``avoid`` or a loop first."""
     def successors(e):
-        out = set()
-        for lane in range(ls.edge.getLaneNumber(e)):
-            lid = f'{e}_{lane}'
-            allowed = ls.lane.getAllowed(lid)
-            if allowed and vclass not in allowed:
-                continue
-            for link in ls.lane.getLinks(lid):
-                to_allowed = ls.lane.getAllowed(link[0])
-                if link[6] != 't' and (not to_allowed or vclass in to_allowed):
-                    out.add(ls.lane.getEdgeID(link[0]))
-        return sorted(out - {avoid})
+        return sorted({to for to, d in edge_links(ls, e, vclass) if d != 't'} - {avoid})
 
     for _ in range(tries):
         path, length = [edge], ls.lane.getLength(f'{edge}_0')
