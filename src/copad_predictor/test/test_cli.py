@@ -290,14 +290,26 @@ def test_train_with_map_attr_dropout_and_turn_weight(dataset, tmp_path, monkeypa
         return orig(batch, p, gen)
 
     monkeypatch.setattr(train_mod, 'drop_map_attributes', counting)
-    common = ['--data', str(root), '--config', str(cfg), '--no-cache', '--epochs', '1']
+    # one intra-op thread: with several, some CPU reductions are not bitwise reproducible (the
+    # whole suite ran it with another test's thread count and two identical runs differed)
+    common = ['--data', str(root), '--config', str(cfg), '--no-cache', '--epochs', '1',
+              '--threads', '1']
+    threads = torch.get_num_threads()
     runs = {}
-    for name, sets in (('a', ['map_attr_dropout=1.0', 'turn_loss_weight=2.0']),
-                       ('b', ['map_attr_dropout=1.0', 'turn_loss_weight=2.0']),
-                       ('off', [])):
-        assert train_mod.main(common + ['--out', str(tmp_path / name), '--set', *sets]) == 0
-        runs[name], _ = load_checkpoint(tmp_path / name / 'last.pt')
+    try:
+        for name, sets in (('a', ['map_attr_dropout=1.0', 'turn_loss_weight=2.0']),
+                           ('b', ['map_attr_dropout=1.0', 'turn_loss_weight=2.0']),
+                           ('off', [])):
+            assert train_mod.main(common + ['--out', str(tmp_path / name), '--set', *sets]) == 0
+            runs[name], _ = load_checkpoint(tmp_path / name / 'last.pt')
+    finally:
+        torch.set_num_threads(threads)
     assert calls and set(calls) == {1.0}
     sd = {k: v['state_dict'] for k, v in runs.items()}
-    assert all(torch.equal(sd['a'][k], sd['b'][k]) for k in sd['a'])
-    assert any(not torch.equal(sd['a'][k], sd['off'][k]) for k in sd['a'])
+
+    def gap(x, y):
+        return max(float((sd[x][k].double() - sd[y][k].double()).abs().max()) for k in sd[x])
+    # the same run twice: the same weights (to float noise); without the options: others
+    same, other = gap('a', 'b'), gap('a', 'off')
+    print(f'max weight difference: same options {same:.3g}, without them {other:.3g}')
+    assert same <= 1e-6 and other > 1e-4
