@@ -253,6 +253,31 @@ def fusion_matches(scene: Scene, config: FusionConfig | None = None) -> FusionMa
     return FusionMatches(gv.track_id[a], gi.track_id[b], c, gv.track_id[uv], gi.track_id[ui])
 
 
+def cv_predict(pos, vel, p11, p12, p22, dt, q):
+    """Constant-velocity prediction over ``dt`` [s] (a scalar, or one per track broadcasting
+    like ``p11``) of states ``pos``, ``vel`` with the per-axis covariance [[p11, p12], [p12,
+    p22]]; white acceleration of variance ``q``: Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]."""
+    pos = pos + dt * vel
+    p11 = p11 + (2.0 * dt) * p12 + (dt * dt) * p22 + 0.25 * dt ** 4 * q
+    p12 = p12 + dt * p22 + 0.5 * dt ** 3 * q
+    p22 = p22 + dt ** 2 * q
+    return pos, vel, p11, p12, p22
+
+
+def cv_update(pos, vel, p11, p12, p22, zp, zv, wp, wv):
+    """Update with a position and a velocity measurement ``zp``, ``zv`` of information weights
+    ``wp``, ``wv`` (1 / sigma^2, 0 = not measured): with PW = [[a, b], [c, d]] and e = ad - bc,
+    the gain is K = (PW + e I) / (1 + a + d + e) (see :func:`kalman_fuse_pairs`); returns the
+    updated pos, vel, p11, p12, p22."""
+    a, b, c, d = p11 * wp, p12 * wv, p12 * wp, p22 * wv                     # P W
+    e = a * d - b * c
+    den = 1.0 / (1.0 + a + d + e)
+    g11, g12, g21, g22 = (a + e) * den, b * den, c * den, (d + e) * den      # gain K
+    rp, rv = zp - pos, zv - vel                                              # innovations
+    return (pos + g11 * rp + g12 * rv, vel + g21 * rp + g22 * rv,
+            p11 - g11 * p11 - g12 * p12, p12 - g11 * p12 - g12 * p22, p22 - g21 * p12 - g22 * p22)
+
+
 def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
     """Filter K pairs over T steps with both sources' measurements (constant velocity).
 
@@ -302,7 +327,6 @@ def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
     # Flat arrays, (K,) for the shared 2x2 covariance and (2, K) = (x|y axis, pair) for the state,
     # keep each step to ~45 cheap element-wise operations.
     q = cfg.noise.process_accel_std ** 2
-    qa, qb, qc = 0.25 * dt ** 4 * q, 0.5 * dt ** 3 * q, dt ** 2 * q         # Q = [[qa, qb], [qb, qc]]
     wp_all, wv_all = w[..., 0].T.copy(), w[..., 1].T.copy()                # (T, K)
     zp_all = np.ascontiguousarray(zc[:, :, 0, :].transpose(1, 2, 0))       # (T, 2, K) position
     zv_all = np.ascontiguousarray(zc[:, :, 1, :].transpose(1, 2, 0))       # (T, 2, K) velocity
@@ -314,24 +338,13 @@ def kalman_fuse_pairs(zv, mv, zi, mi, cfg: FusionConfig, dt: float = STEP_S):
     ps_t = np.zeros((t, 3, k))                                              # p11 p12 p22
     for s in range(t):
         if s:                                                               # predict
-            pos = pos + dt * vel
-            p11 = p11 + (2.0 * dt) * p12 + (dt * dt) * p22 + qa
-            p12 = p12 + dt * p22 + qb
-            p22 = p22 + qc
+            pos, vel, p11, p12, p22 = cv_predict(pos, vel, p11, p12, p22, dt, q)
         r = starts.get(s)
         if r is not None:                                                   # tracks starting
             pos[:, r], vel[:, r] = zp_all[s][:, r], zv_all[s][:, r]
             p11[r], p12[r], p22[r] = p0[r, s, 0, 0], 0.0, p0[r, s, 1, 1]
-        wp, wv = wp_all[s], wv_all[s]
-        a, b, c, d = p11 * wp, p12 * wv, p12 * wp, p22 * wv                 # P W
-        e = a * d - b * c
-        den = 1.0 / (1.0 + a + d + e)
-        g11, g12, g21, g22 = (a + e) * den, b * den, c * den, (d + e) * den  # gain K
-        rp, rv = zp_all[s] - pos, zv_all[s] - vel                          # innovations
-        pos = pos + g11 * rp + g12 * rv
-        vel = vel + g21 * rp + g22 * rv
-        p11, p12, p22 = (p11 - g11 * p11 - g12 * p12, p12 - g11 * p12 - g12 * p22,
-                         p22 - g21 * p12 - g22 * p22)
+        pos, vel, p11, p12, p22 = cv_update(pos, vel, p11, p12, p22, zp_all[s], zv_all[s],
+                                            wp_all[s], wv_all[s])
         xs_t[s, :2], xs_t[s, 2:] = pos, vel
         ps_t[s] = (p11, p12, p22)
     xs = xs_t.transpose(2, 0, 1)                                             # (K, T, 4)

@@ -223,6 +223,8 @@ class CausalFilter:
     def __init__(self, fusion_config=None, *, step_s: float = STEP_S, max_gap_s: float = 1.0,
                  max_tracks: int = 4096):
         from copad_fusion.config import FusionConfig
+        from copad_fusion.offline import cv_predict, cv_update
+        self._predict, self._update = cv_predict, cv_update
         cfg = fusion_config or FusionConfig()
         src = cfg.noise.vehicle
         self.wp = 1.0 / src.position_std ** 2
@@ -267,26 +269,15 @@ class CausalFilter:
             op = np.stack([old[j][1] for j in k])
             ov = np.stack([old[j][2] for j in k])
             a0, b0, c0 = (np.array([old[j][n] for j in k]) for n in (3, 4, 5))
-            pp = op + dt[:, None] * ov                                   # predict
-            q = self.q
-            a1 = a0 + 2 * dt * b0 + dt * dt * c0 + 0.25 * dt ** 4 * q
-            b1 = b0 + dt * c0 + 0.5 * dt ** 3 * q
-            c1 = c0 + dt * dt * q
-            moved = np.hypot(*(zp[k] - pp).T)
+            # (2, n) states: the offline filter's predict and update (cv_predict / cv_update)
+            pp, vt, a1, b1, c1 = self._predict(op.T, ov.T, a0, b0, c0, dt, self.q)
+            moved = np.hypot(*(zp[k].T - pp))
             ok = moved <= JUMP_SPEED_MPS * dt + JUMP_MARGIN_M           # else: start again
-            k, dt, pp, ov = k[ok], dt[ok], pp[ok], ov[ok]
-            a1, b1, c1 = a1[ok], b1[ok], c1[ok]
-            wp, wv = self.wp, self.wv                                   # update, W = diag(wp, wv)
-            a, b, c, d = a1 * wp, b1 * wv, b1 * wp, c1 * wv
-            e = a * d - b * c
-            den = 1.0 / (1.0 + a + d + e)
-            g11, g12, g21, g22 = (a + e) * den, b * den, c * den, (d + e) * den
-            rp, rv = zp[k] - pp, zv[k] - ov
-            pos[k] = pp + g11[:, None] * rp + g12[:, None] * rv
-            vel[k] = ov + g21[:, None] * rp + g22[:, None] * rv
-            p11[k] = a1 - g11 * a1 - g12 * b1
-            p12[k] = b1 - g11 * b1 - g12 * c1
-            p22[k] = c1 - g21 * b1 - g22 * c1
+            k = k[ok]
+            pk, vk, p11[k], p12[k], p22[k] = self._update(
+                pp[:, ok], vt[:, ok], a1[ok], b1[ok], c1[ok], zp[k].T, zv[k].T,
+                self.wp, self.wv)
+            pos[k], vel[k] = pk.T, vk.T
         for j, i in enumerate(ids):
             self._state[i] = (stamp_ns, pos[j], vel[j], p11[j], p12[j], p22[j])
         stale = [i for i, st in self._state.items() if stamp_ns - st[0] > self.max_gap_ns]
