@@ -43,12 +43,16 @@ C = 'cooperative-vehicle-infrastructure'
 VIEWS = ('vehicle-trajectories', 'infrastructure-trajectories', 'cooperative-trajectories')
 
 
-def junction_of(csv: Path) -> str:
+def intersect_id_of(csv: Path) -> str:
+    """The ``intersect_id`` of a scene CSV (its first row's; '' without one)."""
     with open(csv, encoding='utf-8') as f:
         header = f.readline().strip().split(',')
         row = f.readline().strip().split(',')
-    iid = row[header.index('intersect_id')] if 'intersect_id' in header and row else ''
-    name = iid.split('#')[0]
+    return row[header.index('intersect_id')] if 'intersect_id' in header and row else ''
+
+
+def junction_of(csv: Path) -> str:
+    name = intersect_id_of(csv).split('#')[0]
     return name[4:] if name.startswith('sim-') else (name or 'unknown')
 
 
@@ -86,11 +90,7 @@ def group_of(csv: Path, group: str) -> str:
     if group == 'junction':
         return junction_of(csv)
     from copad_sim.city import describe
-    with open(csv, encoding='utf-8') as f:
-        header = f.readline().strip().split(',')
-        row = f.readline().strip().split(',')
-    iid = row[header.index('intersect_id')] if 'intersect_id' in header and row else ''
-    return describe(iid)['kind']
+    return describe(intersect_id_of(csv))['kind']
 
 
 def reuse_table(specs: list[str], split: str, group: str) -> tuple[str, dict]:

@@ -184,7 +184,8 @@ def _boost_turn(ls, vid: str, node: str, rng: np.random.Generator) -> bool:
     of city vehicles turn by > 30 deg in a 10 s window, 37 % at the real junction of issue 22),
     and turns are where the forecaster misses most."""
     v = ls.vehicle
-    if v.getVehicleClass(vid) not in TURN_BOOST_CLASSES:
+    vclass = v.getVehicleClass(vid)
+    if vclass not in TURN_BOOST_CLASSES:
         return False
     route = list(v.getRoute(vid))
     i = max(v.getRouteIndex(vid), 0)
@@ -198,7 +199,6 @@ def _boost_turn(ls, vid: str, node: str, rng: np.random.Generator) -> bool:
             return False
         # 'ignoring' (Bologna's cars that ignore access restrictions) may use any lane; it
         # turns onto lanes open to passenger cars only.
-        vclass = v.getVehicleClass(vid)
         if vclass == 'ignoring':
             vclass = 'passenger'
         links = edge_links(ls, e_in, vclass)
